@@ -1,0 +1,55 @@
+"""The ``gaca`` command line: one module per subcommand, each exposing ``register(sub)``.
+
+Exit codes: 0 success, 1 a run failed (e.g. did not converge), 2 bad input or usage.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from importlib import import_module
+from typing import Sequence
+
+#: Subcommand modules under gaca_ros.cli, in help order.
+SUBCOMMANDS = ("solve", "worlds", "experiment", "plot")
+
+
+class UsageError(Exception):
+    """Bad input detected after argument parsing; printed as one line, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gaca", description="Decentralised multi-robot task allocation (GACA, CBBA, MILP).")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        try:
+            module = import_module(f"gaca_ros.cli.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"gaca_ros.cli.{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except UsageError as exc:
+        print(f"gaca {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # WorldError and friends: bad input, nothing written
+        print(f"gaca {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"gaca {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

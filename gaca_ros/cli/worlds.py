@@ -1,0 +1,49 @@
+"""``gaca worlds``: write generated worlds (paper protocol or variety grid) to a file."""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+from pathlib import Path
+
+from gaca_ros.core.generate import PAPER_SIZES, paper_worlds, random_world, variety_worlds
+from gaca_ros.core.world import dump_worlds
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("worlds", help="generate worlds with the paper's protocol",
+                       description="Generate worlds with the paper's protocol (side uniform "
+                       "in 25-55, agents and tasks uniform, tasks uniform in [2Na, 4Na]).")
+    p.add_argument("--protocol", choices=("paper", "variety", "custom"), default="paper",
+                   help="paper: per-size worlds for 5/10/15/20 agents; variety: the agents "
+                   "5-20 x tasks 10-50 grid; custom: --agents/--tasks (default: paper)")
+    p.add_argument("-n", "--count", type=int, default=10,
+                   help="worlds per size (paper), per cell (variety) or in all (custom)")
+    p.add_argument("--sizes", type=int, nargs="+", default=list(PAPER_SIZES),
+                   help="swarm sizes for --protocol paper (default: 5 10 15 20)")
+    p.add_argument("--agents", type=int, default=10, help="agents per world (custom)")
+    p.add_argument("--tasks", type=int, default=None,
+                   help="tasks per world (custom; default: uniform in [2Na, 4Na])")
+    p.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
+    p.add_argument("-o", "--out", type=Path, default=None, help="output file (default: stdout)")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.count < 1:
+        raise ValueError("--count must be at least 1")
+    if args.protocol == "paper":
+        worlds = list(paper_worlds(args.count, sizes=tuple(args.sizes), seed=args.seed))
+    elif args.protocol == "variety":
+        worlds = list(variety_worlds(args.count, seed=args.seed))
+    else:
+        worlds = [random_world(args.agents, args.tasks, seed=args.seed, index=k)
+                  for k in itertools.islice(itertools.count(), args.count)]
+    text = dump_worlds(worlds)
+    if args.out is None:
+        sys.stdout.write(text)
+    else:
+        args.out.write_text(text, encoding="utf-8")
+        print(f"wrote {len(worlds)} worlds to {args.out}", file=sys.stderr)
+    return 0

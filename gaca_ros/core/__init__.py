@@ -1,0 +1,1 @@
+"""Pure-Python core (numpy only, never rclpy): worlds, grouping, GACA, CBBA, simulator."""

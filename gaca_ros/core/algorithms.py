@@ -1,0 +1,38 @@
+"""Registry of allocation algorithms behind the :class:`~gaca_ros.core.interface.Allocator`
+interface. Adding an algorithm means adding one entry here; the simulator, the CLI and the
+robot node pick it up by name.
+"""
+
+from __future__ import annotations
+
+from importlib import import_module
+from typing import Any
+
+from gaca_ros.core.interface import Allocator
+from gaca_ros.core.world import World
+
+#: name -> "module:factory"; imported lazily so a robot only loads what it runs.
+_REGISTRY = {
+    "gaca": "gaca_ros.core.gaca:GacaAgent",
+    "cbba": "gaca_ros.core.cbba:CbbaAgent",
+}
+
+ALGORITHMS = tuple(_REGISTRY)
+
+
+def make_allocator(algorithm: str, world: World, agent_id: int, **options: Any) -> Allocator:
+    """Agent ``agent_id``'s allocator for ``world``; options are algorithm keywords.
+
+    Every factory accepts ``adjacency`` (the communication graph the run uses, see
+    ``core.topology``; ``None`` means the world's own ``comm`` or fully connected) besides its
+    own keywords, so callers can pass it uniformly.
+    """
+    try:
+        target = _REGISTRY[algorithm]
+    except KeyError:
+        raise ValueError(
+            f"unknown algorithm '{algorithm}'; choose from {', '.join(ALGORITHMS)}"
+        ) from None
+    module_name, attr = target.split(":")
+    factory = getattr(import_module(module_name), attr)
+    return factory(world, agent_id, **options)
