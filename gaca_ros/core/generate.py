@@ -43,9 +43,12 @@ def random_world(
         raise ValueError("n_agents must be at least 1")
     if n_tasks is not None and n_tasks < 0:
         raise ValueError("n_tasks must be non-negative")
-    rng = _rng(seed, n_agents, -1 if n_tasks is None else n_tasks, index)
+    if seed < 0 or index < 0:
+        raise ValueError("seed and index must be non-negative")
+    drawn = n_tasks is None
+    rng = _rng(seed, n_agents, int(drawn), 0 if drawn else n_tasks, index)
     side = float(rng.uniform(*SIDE_RANGE))
-    if n_tasks is None:
+    if drawn:
         n_tasks = int(rng.integers(2 * n_agents, 4 * n_agents + 1))
     agents = rng.uniform(0.0, side, size=(n_agents, 2))
     tasks = rng.uniform(0.0, side, size=(n_tasks, 2))

@@ -1,0 +1,273 @@
+"""GACA Phase 2: conflict graph over senders, components, lowest-Phi winners.
+
+Follows the paper's consensus section. For every sender ``k`` (including the receiver),
+relative to the receiver's committed lists:
+
+* claimed set ``C_k``: tasks with ``z_k = k`` the receiver does not already give to ``k``;
+* prerequisite set ``R_k``: tasks with ``z_k = k`` the receiver already gives to ``k``;
+* donation set ``D_k``: tasks ``k`` lists as unassigned under another identifier.
+
+Two senders conflict by claim (``C_a & C_b``), prerequisite (``C_a & R_b`` or vice versa),
+donation (one donates a task of a group the other claims from) or ordering (both change
+the same group and disagree on some of its ``(z, o)`` entries). Components of the
+conflict graph are resolved independently; each component's winner is the active
+claimant with the lowest total allocation cost ``Phi``.
+
+A sender's lists differ from the receiver's base only where its proposal changed them, so
+proposals are handled as *deltas* (changed tasks and their new values) throughout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+
+from gaca_ros.core.gaca.actions import Action
+from gaca_ros.core.gaca.allocation import Allocation, path_length
+from gaca_ros.core.gaca.config import GacaConfig
+from gaca_ros.core.world import World
+
+CONFLICT_TYPES = ("claim", "prerequisite", "donation", "ordering")
+
+
+@dataclass(frozen=True)
+class Delta:
+    """A proposal as the tasks it changes and their new ``(z, o, y)`` values."""
+
+    tasks: tuple[int, ...]
+    z: tuple[int, ...]
+    o: tuple[int, ...]
+    y: tuple[float, ...]
+
+    @classmethod
+    def between(cls, base: Allocation, z: np.ndarray, o: np.ndarray,
+                y: np.ndarray) -> "Delta":
+        idx = np.flatnonzero((z != base.z) | (o != base.o) | (y != base.y))
+        return cls(tuple(idx.tolist()), tuple(z[idx].tolist()), tuple(o[idx].tolist()),
+                   tuple(y[idx].tolist()))
+
+    def lists(self, base: Allocation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The sender's full lists: the base with this delta written over it."""
+        z, o, y = base.z.copy(), base.o.copy(), base.y.copy()
+        if self.tasks:
+            idx = list(self.tasks)
+            z[idx], o[idx], y[idx] = self.z, self.o, self.y
+        return z, o, y
+
+    def to_wire(self, agent: int, iteration: int) -> dict[str, Any]:
+        """The JSON form used when relaying another agent's proposal."""
+        return {"agent": agent, "iteration": iteration, "tasks": list(self.tasks),
+                "z": list(self.z), "o": list(self.o), "y": list(self.y)}
+
+    def entries(self) -> dict[int, tuple[int, int, float]]:
+        return {t: (zz, oo, yy) for t, zz, oo, yy in zip(self.tasks, self.z, self.o, self.y)}
+
+
+EMPTY = Delta((), (), (), ())
+
+
+class Proposal:
+    """One sender's iteration-k lists, read against the receiver's committed base."""
+
+    def __init__(self, sender: int, base: Allocation, action: Action | None = None,
+                 delta: Delta = EMPTY) -> None:
+        self.sender, self.base, self.action, self.delta = sender, base, action, delta
+        self.entries = delta.entries()
+
+    @cached_property
+    def claimed(self) -> frozenset[int]:
+        base_z = self.base.z
+        return frozenset(t for t, (z, _, _) in self.entries.items()
+                         if z == self.sender and base_z[t] != self.sender)
+
+    @cached_property
+    def prerequisite(self) -> frozenset[int]:
+        lost = {t for t, (z, _, _) in self.entries.items() if z != self.sender}
+        return frozenset(t for t in self.base.routes[self.sender] if t not in lost)
+
+    @cached_property
+    def donated(self) -> frozenset[int]:
+        base_z = self.base.z
+        return frozenset(t for t, (z, _, _) in self.entries.items()
+                         if z < 0 and z != base_z[t])
+
+    @cached_property
+    def touched_groups(self) -> frozenset[int]:
+        """Base group identifiers (unassigned id or owner) of every changed task."""
+        return frozenset(int(self.base.z[t]) for t in self.entries)
+
+    def groups_of(self, tasks: frozenset[int]) -> frozenset[int]:
+        return frozenset(int(self.base.z[t]) for t in tasks)
+
+    def value(self, task: int) -> tuple[int, int]:
+        """This sender's ``(z, o)`` for ``task``."""
+        entry = self.entries.get(task)
+        if entry is None:
+            return int(self.base.z[task]), int(self.base.o[task])
+        return entry[0], entry[1]
+
+    def phi(self, world: World, mode: str, base_phi: float) -> float:
+        """Total allocation cost of this sender's lists (paper's Phi)."""
+        if self.action is None:
+            return base_phi
+        if mode == "priced" and not self.action.kind.is_steal:
+            return base_phi + self.action.bid
+        return base_phi + phi_change(world, self.base, self.action, self.entries, mode)
+
+
+def phi_change(world: World, base: Allocation, action: Action,
+               entries: dict[int, tuple[int, int, float]], mode: str) -> float:
+    """Phi(after) - Phi(before), computed over the two groups an action touches."""
+    agent, block = action.agent, action.block
+    before_route = base.routes[agent]
+    after_route = before_route + block
+    if action.kind.is_steal:
+        source_before = base.routes[action.source]
+        source_after = source_before[:source_before.index(action.cut)]
+        source_owner = action.source
+    else:
+        source_before = base.runs[action.source]
+        taken = set(block)
+        source_after = tuple(t for t in source_before if t not in taken)
+        source_owner = -1
+
+    def y_of(task: int) -> float:
+        entry = entries.get(task)
+        return entry[2] if entry is not None else float(base.y[task])
+
+    def cost(owner: int, seq: tuple[int, ...]) -> float:
+        if not seq:
+            return 0.0
+        if owner < 0:
+            entry = 0.0
+        elif mode != "bids":
+            entry = float(world.agent_dist[owner, seq[0]])
+        else:
+            bid = y_of(seq[0])
+            entry = bid if np.isfinite(bid) else 0.0
+        return entry + path_length(world, seq)
+
+    return (cost(agent, after_route) - cost(agent, before_route)
+            + cost(source_owner, source_after) - cost(source_owner, source_before))
+
+
+def conflict_types(a: Proposal, b: Proposal) -> set[str]:
+    """Which of the paper's four incompatibilities hold between two senders."""
+    found: set[str] = set()
+    if a.claimed & b.claimed:
+        found.add("claim")
+    if a.claimed & b.prerequisite or b.claimed & a.prerequisite:
+        found.add("prerequisite")
+    if (a.groups_of(a.donated) & b.groups_of(b.claimed)
+            or b.groups_of(b.donated) & a.groups_of(a.claimed)):
+        found.add("donation")
+    shared = a.touched_groups & b.touched_groups
+    if shared:
+        tasks = {t for t in (*a.entries, *b.entries) if int(a.base.z[t]) in shared}
+        if any(a.value(t) != b.value(t) for t in tasks):
+            found.add("ordering")
+    return found
+
+
+def conflict_components(proposals: list[Proposal]) -> list[list[Proposal]]:
+    """Connected components of the conflict graph (depth-first), ordered by sender.
+
+    Only senders that change something can conflict with anyone (a silent sender can
+    still be the victim of a steal, which shows up as a prerequisite conflict).
+    """
+    by_sender = sorted(proposals, key=lambda p: p.sender)
+    n = len(by_sender)
+    adj: list[list[int]] = [[] for _ in range(n)]
+    for i in range(n):
+        for k in range(i + 1, n):
+            if not (by_sender[i].claimed or by_sender[k].claimed
+                    or by_sender[i].entries or by_sender[k].entries):
+                continue
+            if conflict_types(by_sender[i], by_sender[k]):
+                adj[i].append(k)
+                adj[k].append(i)
+    seen = [False] * n
+    comps: list[list[Proposal]] = []
+    for start in range(n):
+        if seen[start]:
+            continue
+        stack, comp = [start], []
+        seen[start] = True
+        while stack:
+            v = stack.pop()
+            comp.append(v)
+            for u in adj[v]:
+                if not seen[u]:
+                    seen[u] = True
+                    stack.append(u)
+        comps.append([by_sender[v] for v in sorted(comp)])
+    return comps
+
+
+def select_winners(component: list[Proposal], world: World, config: GacaConfig,
+                   base_phi: float) -> list[Proposal]:
+    """The component's winner(s) by lowest Phi (ties to the lower sender id).
+
+    With no active claimant the disagreement is pure ordering and the lowest-Phi sender's
+    lists stand (if any differ from the base at all).
+    """
+    def pick(candidates: list[Proposal]) -> Proposal:
+        return min(candidates, key=lambda p: (p.phi(world, config.phi, base_phi), p.sender))
+
+    claimants = [p for p in component if p.claimed]
+    if not claimants:
+        movers = [p for p in component if p.entries]
+        return [pick(movers)] if movers else []
+    if config.winners == "component" or len(claimants) == 1:
+        return [pick(claimants)]
+    winners: list[Proposal] = []
+    remaining = list(claimants)
+    while remaining:
+        best = pick(remaining)
+        winners.append(best)
+        remaining = [p for p in remaining if p is not best and not conflict_types(p, best)]
+    return winners
+
+
+def resolve(world: World, base: Allocation, proposals: list[Proposal],
+            config: GacaConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
+    """Phase 2 on one receiver: the revised ``(z*, o*, y*)`` and the winning senders.
+
+    A winner's lists are applied over every group it affects; since its lists equal the
+    base outside its delta, that is writing its delta.
+    """
+    z, o, y = base.z.copy(), base.o.copy(), base.y.copy()
+    resolved: set[int] = set()
+    winners: list[int] = []
+    base_phi = base.phi(world, config.phi)
+    for component in conflict_components(proposals):
+        for win in select_winners(component, world, config, base_phi):
+            _write(win.delta, z, o, y)
+            resolved |= win.touched_groups | {win.sender}
+            winners.append(win.sender)
+    _propagate_uncontested(base, proposals, resolved, z, o, y)
+    return z, o, y, sorted(winners)
+
+
+def _write(delta: Delta, z: np.ndarray, o: np.ndarray, y: np.ndarray) -> None:
+    if delta.tasks:
+        idx = list(delta.tasks)
+        z[idx], o[idx], y[idx] = delta.z, delta.o, delta.y
+
+
+def _propagate_uncontested(base: Allocation, proposals: list[Proposal], resolved: set[int],
+                           z: np.ndarray, o: np.ndarray, y: np.ndarray) -> None:
+    """Final pass: a task outside every claimed set whose group was not resolved takes
+    the values all senders agree on (a change every sender reports alike)."""
+    if not proposals:
+        return
+    claimed = set().union(*(p.claimed for p in proposals))
+    first, rest = proposals[0], proposals[1:]
+    for task, entry in first.entries.items():
+        if task in claimed or int(base.z[task]) in resolved:
+            continue
+        if all(p.entries.get(task) == entry for p in rest):
+            z[task], o[task], y[task] = entry

@@ -1,0 +1,115 @@
+"""One GACA iteration as pure functions of (world, config, committed lists, proposals).
+
+Purity is what keeps every robot's commit identical, and it also lets robots that share a
+process (the simulator, or several robot nodes in one executor) share the work: results
+are memoised per world on their full inputs, so a robot gets exactly what it would have
+computed itself.
+"""
+
+from __future__ import annotations
+
+import weakref
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import Any, Callable, Hashable, Mapping, TypeVar
+
+import numpy as np
+
+from gaca_ros.core.gaca.actions import Action, CandidateTable, apply_action
+from gaca_ros.core.gaca.allocation import Allocation, Groups
+from gaca_ros.core.gaca.config import GacaConfig
+from gaca_ros.core.gaca.consensus import Delta, Proposal, resolve
+from gaca_ros.core.world import World
+
+T = TypeVar("T")
+
+#: Entries kept per world; a run touches a handful per iteration.
+MEMO_SIZE = 256
+
+_MEMO: "weakref.WeakKeyDictionary[World, OrderedDict[Hashable, Any]]" = (
+    weakref.WeakKeyDictionary())
+
+
+def _memo(world: World, key: Hashable, compute: Callable[[], T]) -> T:
+    cache = _MEMO.get(world)
+    if cache is None:
+        cache = _MEMO[world] = OrderedDict()
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    value = cache[key] = compute()
+    if len(cache) > MEMO_SIZE:
+        cache.popitem(last=False)
+    return value
+
+
+def groups_of(world: World) -> Groups:
+    """Preprocessing (Steps 1-4) for ``world``; a pure function of the task positions."""
+    return _memo(world, "groups", lambda: Groups.of(world))
+
+
+def candidate_table(world: World, base: Allocation, config: GacaConfig) -> CandidateTable:
+    return _memo(world, ("table", config, base.digest),
+                 lambda: CandidateTable(world, groups_of(world), base, config))
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What committing one iteration produced."""
+
+    base: Allocation
+    changed: bool
+    winners: tuple[int, ...]
+    invalid: tuple[int, ...]
+
+
+def validate(world: World, base: Allocation, config: GacaConfig, sender: int,
+             delta: Delta) -> Action | None:
+    """The legal action a proposal encodes, or None if it encodes none.
+
+    The receiver rebuilds the action from its own candidate table and recomputes the
+    lists, so a proposal is accepted only if it is exactly what that table produces.
+    """
+    z, o, y = delta.lists(base)
+    block = np.flatnonzero((z == sender) & (base.z != sender))
+    if block.size == 0:
+        return None
+    ordered = tuple(int(t) for t in block[np.argsort(o[block], kind="stable")])
+    sources = set(base.z[list(ordered)].tolist())
+    if len(sources) != 1:
+        return None
+    action = candidate_table(world, base, config).match(sender, ordered, sources.pop())
+    if action is None:
+        return None
+    ez, eo, ey = apply_action(world, groups_of(world), base, action, config)
+    if not (np.array_equal(ez, z) and np.array_equal(eo, o) and np.array_equal(ey, y)):
+        return None
+    return action
+
+
+def commit_iteration(world: World, base: Allocation, config: GacaConfig,
+                     received: Mapping[int, Delta]) -> Outcome:
+    """Phase 2 over a complete set of iteration proposals (``sender -> delta``)."""
+    key = ("commit", config, base.digest, tuple(sorted(received.items())))
+    return _memo(world, key, lambda: _commit(world, base, config, received))
+
+
+def _commit(world: World, base: Allocation, config: GacaConfig,
+            received: Mapping[int, Delta]) -> Outcome:
+    groups = groups_of(world)
+    proposals: list[Proposal] = []
+    invalid: list[int] = []
+    for sender in sorted(received):
+        delta = received[sender]
+        action = validate(world, base, config, sender, delta) if delta.tasks else None
+        if action is None:
+            if delta.tasks:
+                invalid.append(sender)
+            proposals.append(Proposal(sender, base))
+            continue
+        lists = apply_action(world, groups, base, action, config)
+        proposals.append(Proposal(sender, base, action, Delta.between(base, *lists)))
+    if all(p.action is None for p in proposals):
+        return Outcome(base, False, (), tuple(invalid))
+    z, o, y, winners = resolve(world, base, proposals, config)
+    return Outcome(Allocation(z, o, y, base.n_agents), True, tuple(winners), tuple(invalid))
