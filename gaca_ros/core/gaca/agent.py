@@ -33,6 +33,8 @@ proposes a new action and all senders agree").
 
 from __future__ import annotations
 
+import weakref
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -41,12 +43,43 @@ from gaca_ros.core.gaca.actions import Action, CandidateTable, apply_action
 from gaca_ros.core.gaca.allocation import Allocation
 from gaca_ros.core.gaca.config import GacaConfig
 from gaca_ros.core.gaca.consensus import EMPTY, Delta
-from gaca_ros.core.gaca.engine import candidate_table, commit_iteration, groups_of
+from gaca_ros.core.gaca.engine import (candidate_table, commit_iteration, groups_of,
+                                       initial_allocation)
 from gaca_ros.core.interface import AgentState, readonly
 from gaca_ros.core.topology import Adjacency, world_adjacency
 from gaca_ros.core.world import World
 
 ALGORITHM = "gaca"
+
+@dataclass(frozen=True)
+class Heard:
+    """A received GACA state, decoded once however many receivers share the object."""
+
+    iteration: int
+    digest: str
+    own: Delta
+    relay: tuple[tuple[int, int, Delta], ...]
+    need: frozenset[int]
+
+
+_PARSED: "weakref.WeakKeyDictionary[AgentState, Heard]" = weakref.WeakKeyDictionary()
+
+
+def parse_state(state: AgentState) -> Heard:
+    """Decode the sender's own proposal (from its lists and ``undo``) and its relays."""
+    heard = _PARSED.get(state)
+    if heard is None:
+        payload = state.payload
+        idx = [int(t) for t in payload["undo"]["tasks"]]
+        own = Delta(tuple(idx), tuple(state.z[idx].tolist()), tuple(state.o[idx].tolist()),
+                    tuple(state.y[idx].tolist()))
+        relay = tuple((int(r["iteration"]), int(r["agent"]),
+                       Delta(tuple(r["tasks"]), tuple(r["z"]), tuple(r["o"]), tuple(r["y"])))
+                      for r in payload["relay"])
+        heard = _PARSED[state] = Heard(int(payload["iteration"]), str(payload["digest"]), own,
+                                       relay, frozenset(int(m) for m in payload["need"]))
+    return heard
+
 
 class GacaAgent:
     """GACA for robot ``agent_id``: Phase 1 in :meth:`local_step`, Phase 2 on receipt."""
@@ -65,7 +98,7 @@ class GacaAgent:
         # reach itself; on a complete graph nothing is ever forwarded unasked.
         self._forward = frozenset(m for m in range(world.n_agents)
                                   if not self.neighbors <= (adjacency[m] | {m}))
-        self.base = Allocation.initial(self.groups, world.n_agents, world.n_tasks)
+        self.base = initial_allocation(world)
         self.iteration = 1
         self.step = 0
         self._own: Delta | None = None
@@ -74,7 +107,7 @@ class GacaAgent:
         self._fresh: set[tuple[int, int]] = set()
         self._requests: dict[int, tuple[int, frozenset[int]]] = {}
         self._need: frozenset[int] = frozenset()
-        self._seen = np.zeros(world.n_agents)
+        self._seen = [0] * world.n_agents
         self._converged = False
         self.counters: dict[str, int] = {}
 
@@ -101,7 +134,7 @@ class GacaAgent:
                 "y": self.base.y[list(own.tasks)].tolist()}
         payload = {"iteration": self.iteration, "digest": self.base.digest, "undo": undo,
                    "relay": self._relay(), "need": sorted(self._need)}
-        s = self._seen.copy()
+        s = list(self._seen)
         s[self.agent_id] = self.iteration
         return AgentState(ALGORITHM, self.agent_id, self.step, readonly(z, np.int64),
                           readonly(y, float), readonly(s, float), o=readonly(o, np.int64),
@@ -142,21 +175,27 @@ class GacaAgent:
         self.counters[reason] = self.counters.get(reason, 0) + 1
 
     def _remember(self, iteration: int, agent: int, delta: Delta) -> None:
-        slot = self._store.setdefault(iteration, {})
+        slot = self._store.get(iteration)
+        if slot is None:
+            slot = self._store[iteration] = {}
         if agent not in slot:
             slot[agent] = delta
-            self._fresh.add((iteration, agent))
-            self._seen[agent] = max(self._seen[agent], iteration)
+            if agent in self._forward:
+                self._fresh.add((iteration, agent))
+            if iteration > self._seen[agent]:
+                self._seen[agent] = iteration
 
     def _missing(self) -> set[int]:
         have = self._store.get(self.iteration, {})
+        if len(have) == self.world.n_agents:
+            return set()
         return set(range(self.world.n_agents)) - set(have)
 
     def _relay(self) -> list[dict[str, Any]]:
         """Proposals to forward: fresh ones others cannot hear directly, and any a
         neighbour asked for in its last state."""
         wanted: set[tuple[int, int]] = {(k, m) for k, m in self._fresh
-                                        if m in self._forward and m != self.agent_id}
+                                        if m != self.agent_id}
         if self.iteration - 1 in self._store:
             wanted.add((self.iteration - 1, self.agent_id))
         for iteration, agents in self._requests.values():
@@ -167,25 +206,19 @@ class GacaAgent:
         return [self._store[k][m].to_wire(m, k) for k, m in sorted(wanted)]
 
     def _absorb(self, state: AgentState) -> None:
-        payload = state.payload
-        iteration = int(payload["iteration"])
-        undo = payload["undo"]
-        tasks = tuple(int(t) for t in undo["tasks"])
-        self._requests[state.sender] = (iteration, frozenset(int(m) for m in payload["need"]))
-        if iteration == self.iteration and payload["digest"] != self.base.digest:
+        heard = parse_state(state)
+        if heard.need:
+            self._requests[state.sender] = (heard.iteration, heard.need)
+        else:
+            self._requests.pop(state.sender, None)
+        if heard.iteration == self.iteration and heard.digest != self.base.digest:
             self._count("digest_mismatch")
             return
-        idx = list(tasks)
-        own = Delta(tasks, tuple(state.z[idx].tolist()), tuple(state.o[idx].tolist()),
-                    tuple(state.y[idx].tolist()))
-        if iteration >= self.iteration:
-            self._remember(iteration, state.sender, own)
-        for item in payload["relay"]:
-            k = int(item["iteration"])
+        if heard.iteration >= self.iteration:
+            self._remember(heard.iteration, state.sender, heard.own)
+        for k, agent, delta in heard.relay:
             if k >= self.iteration:
-                self._remember(k, int(item["agent"]), Delta(
-                    tuple(item["tasks"]), tuple(item["z"]), tuple(item["o"]),
-                    tuple(item["y"])))
+                self._remember(k, agent, delta)
 
     def _commit_ready(self) -> None:
         while not self._converged and not self._missing():

@@ -56,11 +56,11 @@ class GacaConfig:
     c_split: SplitCost = "reconnect"
     bid_storage: BidStorage = "edge"
     steal_test: StealTest = "cut"
-    phi: PhiMode = "true"
-    winners: WinnerRule = "component"
+    phi: PhiMode = "priced"
+    winners: WinnerRule = "greedy"
     ranking: Ranking = "bid"
     reverse_split_steal: bool = True
-    split_from_endpoint: bool = False
+    split_from_endpoint: bool = True
 
     def __post_init__(self) -> None:
         allowed = {

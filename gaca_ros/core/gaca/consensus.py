@@ -20,7 +20,6 @@ proposals are handled as *deltas* (changed tasks and their new values) throughou
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -41,6 +40,14 @@ class Delta:
     z: tuple[int, ...]
     o: tuple[int, ...]
     y: tuple[float, ...]
+
+    def __hash__(self) -> int:
+        # deltas key the shared commit memo, so their hash is computed once
+        cached = self.__dict__.get("_hash")
+        if cached is None:
+            cached = hash((self.tasks, self.z, self.o, self.y))
+            object.__setattr__(self, "_hash", cached)
+        return cached
 
     @classmethod
     def between(cls, base: Allocation, z: np.ndarray, o: np.ndarray,
@@ -70,37 +77,35 @@ EMPTY = Delta((), (), (), ())
 
 
 class Proposal:
-    """One sender's iteration-k lists, read against the receiver's committed base."""
+    """One sender's iteration-k lists, read against the receiver's committed base.
+
+    The paper's sets are derived once at construction: consensus compares every pair of
+    senders, so they are read far more often than built.
+    """
 
     def __init__(self, sender: int, base: Allocation, action: Action | None = None,
                  delta: Delta = EMPTY) -> None:
         self.sender, self.base, self.action, self.delta = sender, base, action, delta
         self.entries = delta.entries()
-
-    @cached_property
-    def claimed(self) -> frozenset[int]:
-        base_z = self.base.z
-        return frozenset(t for t, (z, _, _) in self.entries.items()
-                         if z == self.sender and base_z[t] != self.sender)
-
-    @cached_property
-    def prerequisite(self) -> frozenset[int]:
-        lost = {t for t, (z, _, _) in self.entries.items() if z != self.sender}
-        return frozenset(t for t in self.base.routes[self.sender] if t not in lost)
-
-    @cached_property
-    def donated(self) -> frozenset[int]:
-        base_z = self.base.z
-        return frozenset(t for t, (z, _, _) in self.entries.items()
-                         if z < 0 and z != base_z[t])
-
-    @cached_property
-    def touched_groups(self) -> frozenset[int]:
-        """Base group identifiers (unassigned id or owner) of every changed task."""
-        return frozenset(int(self.base.z[t]) for t in self.entries)
-
-    def groups_of(self, tasks: frozenset[int]) -> frozenset[int]:
-        return frozenset(int(self.base.z[t]) for t in tasks)
+        base_z = base.z.tolist() if self.entries else []
+        claimed, donated, lost, touched = set(), set(), set(), set()
+        for task, (z, _, _) in self.entries.items():
+            before = base_z[task]
+            touched.add(before)
+            if z == sender:
+                if before != sender:
+                    claimed.add(task)
+            else:
+                lost.add(task)
+                if z < 0 and z != before:
+                    donated.add(task)
+        self.claimed = frozenset(claimed)
+        self.donated = frozenset(donated)
+        self.prerequisite = frozenset(t for t in base.routes[sender] if t not in lost)
+        #: base group identifiers (unassigned id or owner) of every changed task
+        self.touched_groups = frozenset(touched)
+        self.claimed_groups = frozenset(base_z[t] for t in claimed)
+        self.donated_groups = frozenset(base_z[t] for t in donated)
 
     def value(self, task: int) -> tuple[int, int]:
         """This sender's ``(z, o)`` for ``task``."""
@@ -161,8 +166,7 @@ def conflict_types(a: Proposal, b: Proposal) -> set[str]:
         found.add("claim")
     if a.claimed & b.prerequisite or b.claimed & a.prerequisite:
         found.add("prerequisite")
-    if (a.groups_of(a.donated) & b.groups_of(b.claimed)
-            or b.groups_of(b.donated) & a.groups_of(a.claimed)):
+    if a.donated_groups & b.claimed_groups or b.donated_groups & a.claimed_groups:
         found.add("donation")
     shared = a.touched_groups & b.touched_groups
     if shared:
@@ -175,23 +179,31 @@ def conflict_types(a: Proposal, b: Proposal) -> set[str]:
 def conflict_components(proposals: list[Proposal]) -> list[list[Proposal]]:
     """Connected components of the conflict graph (depth-first), ordered by sender.
 
-    Only senders that change something can conflict with anyone (a silent sender can
-    still be the victim of a steal, which shows up as a prerequisite conflict).
+    Every conflict needs the two senders to change a common group, or one to claim from
+    the other's route (prerequisite), so only those pairs are examined.
     """
     by_sender = sorted(proposals, key=lambda p: p.sender)
-    n = len(by_sender)
-    adj: list[list[int]] = [[] for _ in range(n)]
-    for i in range(n):
-        for k in range(i + 1, n):
-            if not (by_sender[i].claimed or by_sender[k].claimed
-                    or by_sender[i].entries or by_sender[k].entries):
-                continue
-            if conflict_types(by_sender[i], by_sender[k]):
-                adj[i].append(k)
-                adj[k].append(i)
-    seen = [False] * n
+    position = {p.sender: i for i, p in enumerate(by_sender)}
+    touching: dict[int, list[int]] = {}
+    for i, p in enumerate(by_sender):
+        for group in p.touched_groups:
+            touching.setdefault(group, []).append(i)
+    pairs: set[tuple[int, int]] = set()
+    for members in touching.values():
+        pairs.update((a, b) for k, a in enumerate(members) for b in members[k + 1:])
+    for i, p in enumerate(by_sender):
+        for owner in p.claimed_groups:
+            k = position.get(owner)
+            if k is not None and k != i:
+                pairs.add((min(i, k), max(i, k)))
+    adj: list[list[int]] = [[] for _ in by_sender]
+    for a, b in sorted(pairs):
+        if conflict_types(by_sender[a], by_sender[b]):
+            adj[a].append(b)
+            adj[b].append(a)
+    seen = [False] * len(by_sender)
     comps: list[list[Proposal]] = []
-    for start in range(n):
+    for start in range(len(by_sender)):
         if seen[start]:
             continue
         stack, comp = [start], []

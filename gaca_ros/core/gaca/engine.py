@@ -48,6 +48,12 @@ def groups_of(world: World) -> Groups:
     return _memo(world, "groups", lambda: Groups.of(world))
 
 
+def initial_allocation(world: World) -> Allocation:
+    """Everything unassigned, in the preprocessing groups."""
+    return _memo(world, "initial", lambda: Allocation.initial(
+        groups_of(world), world.n_agents, world.n_tasks))
+
+
 def candidate_table(world: World, base: Allocation, config: GacaConfig) -> CandidateTable:
     return _memo(world, ("table", config, base.digest),
                  lambda: CandidateTable(world, groups_of(world), base, config))

@@ -1,0 +1,424 @@
+"""CBBA, the Consensus-Based Bundle Algorithm of Choi, Brunet and How (2009), as a baseline.
+
+Each round an agent greedily grows its bundle (phase 1), broadcasts its winners ``z``,
+winning bids ``y`` and timestamps ``s``, and then runs the pairwise consensus table of Choi
+et al. (Table 1) against every neighbour's state (phase 2), releasing any task it was
+outbid on together with everything it added after that task.
+
+Two scores are offered (``score=``):
+
+``"minsum"``
+    The bid is the negative increase in open-path length when the task is inserted at its
+    best position in the agent's path, so CBBA maximises what the min-sum objective
+    minimises. That is the fair baseline for total travel distance.
+``"discounted"``
+    Choi et al.'s time-discounted reward ``sum_j task_value * lam ** t_j`` over the path
+    (``t_j`` the arrival time at speed ``speed``); the bid is the marginal gain of insertion.
+    Bids are sent as the natural logarithm of that gain: a monotone transform, so every
+    comparison CBBA makes is unchanged, but the value stays finite and distinct at any
+    distance where ``lam ** t`` itself underflows or flattens to rounding noise.
+
+Both scores grow paths by insertion, which is not diminishing-marginal-gain (DMG): a new
+task can split an edge and make a later insertion cheaper. Every new bid is therefore capped
+by the previous bid in the bundle ("bid warping"), without which CBBA need not converge.
+
+Time is the round index, never the wall clock, so a world gives the same allocation in the
+in-process simulator and over ROS. Ties between equal bids go to the lower agent index.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+from functools import lru_cache
+from typing import Sequence
+
+import numpy as np
+
+from gaca_ros.core.interface import UNASSIGNED, AgentState, readonly, validate_state_shape
+from gaca_ros.core.topology import Adjacency, hop_distances, world_adjacency
+from gaca_ros.core.world import World
+
+ALGORITHM = "cbba"
+SCORES = ("minsum", "discounted")
+
+#: Discounted-score defaults, as zehuilu/CBBA-Python ships them: reward
+#: ``100 * exp(-0.1 * t)`` at a nominal speed of 2 units per second.
+DEFAULT_LAM = math.exp(-0.1)
+DEFAULT_SPEED = 2.0
+DEFAULT_TASK_VALUE = 100.0
+
+
+class Action(Enum):
+    """What a receiver does with one task after hearing one sender (Choi et al. Table 1)."""
+
+    UPDATE = "update"  # take the sender's winner and bid
+    RESET = "reset"  # forget the winner: nobody holds the task
+    LEAVE = "leave"  # keep what the receiver had
+
+
+def outbids(y_a: float, z_a: int, y_b: float, z_b: int) -> bool:
+    """True when bid ``y_a`` by agent ``z_a`` beats bid ``y_b`` held by ``z_b``.
+
+    Any bid beats "nobody" and "nobody" beats no bid, so scores need not be positive (CBBA
+    traditionally resets to a bid of 0 and needs positive scores); equal bids go to the lower
+    agent index. The comparison is exact, which keeps it a strict total order: a tolerance
+    would make "beats" intransitive and consensus order-dependent.
+    """
+    if z_a == UNASSIGNED:
+        return False
+    if z_b == UNASSIGNED:
+        return True
+    return y_a > y_b or (y_a == y_b and z_a < z_b)
+
+
+def outbids_many(bids: np.ndarray | float, agent: int, y: np.ndarray,
+                 z: np.ndarray) -> np.ndarray:
+    """:func:`outbids` of ``agent``'s ``bids`` against many held ``(y, z)`` at once."""
+    return (z == UNASSIGNED) | (bids > y) | ((bids == y) & (agent < z))
+
+
+def table_action(
+    i: int,
+    k: int,
+    z_kj: int,
+    y_kj: float,
+    z_ij: int,
+    y_ij: float,
+    s_k: Sequence[float],
+    s_i: Sequence[float],
+) -> Action:
+    """Receiver ``i``'s action on one task after hearing sender ``k`` (Choi et al. Table 1).
+
+    ``z``/``y`` are the sender's and receiver's winner and bid for the task, ``s_k``/``s_i``
+    their timestamp lists: ``s[m]`` is when that agent last heard (directly or through
+    others) from agent ``m``, so ``s_k[m] > s_i[m]`` means "the sender's news of ``m`` is
+    fresher". ``m`` and ``n`` below are third parties, never ``i`` or ``k``.
+    """
+    if z_kj == k:  # the sender thinks it holds the task
+        if z_ij == i:
+            return Action.UPDATE if outbids(y_kj, k, y_ij, i) else Action.LEAVE
+        if z_ij in (k, UNASSIGNED):
+            return Action.UPDATE
+        m = z_ij
+        fresher = s_k[m] > s_i[m]
+        return Action.UPDATE if fresher or outbids(y_kj, k, y_ij, m) else Action.LEAVE
+    if z_kj == i:  # the sender thinks the receiver holds it
+        if z_ij == k:
+            return Action.RESET
+        if z_ij in (i, UNASSIGNED):
+            return Action.LEAVE
+        m = z_ij
+        return Action.RESET if s_k[m] > s_i[m] else Action.LEAVE
+    if z_kj == UNASSIGNED:  # the sender thinks nobody holds it
+        if z_ij == k:
+            return Action.UPDATE
+        if z_ij in (i, UNASSIGNED):
+            return Action.LEAVE
+        m = z_ij
+        return Action.UPDATE if s_k[m] > s_i[m] else Action.LEAVE
+    m = z_kj  # the sender thinks a third party m holds it
+    fresher_m = s_k[m] > s_i[m]
+    if z_ij == i:
+        return Action.UPDATE if fresher_m and outbids(y_kj, m, y_ij, i) else Action.LEAVE
+    if z_ij == k:
+        return Action.UPDATE if fresher_m else Action.RESET
+    if z_ij in (m, UNASSIGNED):
+        return Action.UPDATE if fresher_m else Action.LEAVE
+    n = z_ij
+    fresher_n = s_k[n] > s_i[n]
+    if fresher_m and (fresher_n or outbids(y_kj, m, y_ij, n)):
+        return Action.UPDATE
+    if fresher_n and s_i[m] > s_k[m]:
+        return Action.RESET
+    return Action.LEAVE
+
+
+def insertion_geometry(
+    start_to_task: np.ndarray,
+    task_dist: np.ndarray,
+    path: Sequence[int],
+    tasks: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Distances for inserting each of ``tasks`` (default: all) at every path position.
+
+    Position ``n`` means "before ``path[n]``" and ``n = len(path)`` appends. Returns
+    ``(reach, detour, prefix)``: ``reach[n, c]`` is the distance from the node before
+    position ``n`` (the start for ``n = 0``) to ``tasks[c]``; ``detour[n, c]`` the increase
+    in path length, never negative (clipped against rounding); ``prefix[n]`` the path length
+    up to the node before position ``n``. All arrays have ``len(path) + 1`` rows.
+    """
+    cols = slice(None) if tasks is None else np.asarray(tasks, dtype=np.intp)
+    start_row = start_to_task[cols][None, :]
+    if not path:
+        return start_row, start_row.copy(), np.zeros(1)
+    p = np.asarray(path, dtype=np.intp)
+    from_path = task_dist[p][:, cols]
+    reach = np.vstack((start_row, from_path))
+    legs = np.concatenate(([start_to_task[p[0]]], task_dist[p[:-1], p[1:]]))
+    rejoin = np.vstack((from_path - legs[:, None], np.zeros((1, start_row.shape[1]))))
+    detour = np.maximum(reach + rejoin, 0.0)
+    prefix = np.concatenate(([0.0], np.cumsum(legs)))
+    return reach, detour, prefix
+
+
+def minsum_scores(start_to_task: np.ndarray, task_dist: np.ndarray, path: Sequence[int],
+                  tasks: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Best ``(score, position)`` per task: score is minus the least open-path detour."""
+    _, detour, _ = insertion_geometry(start_to_task, task_dist, path, tasks)
+    best = np.argmin(detour, axis=0)  # first minimum: earliest position on ties
+    return -detour[best, np.arange(detour.shape[1])], best
+
+
+def discounted_log_gains(
+    start_to_task: np.ndarray,
+    task_dist: np.ndarray,
+    path: Sequence[int],
+    tasks: np.ndarray | None = None,
+    *,
+    lam: float,
+    speed: float,
+    task_value: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Best ``(log marginal gain, position)`` per task under the time-discounted reward.
+
+    Inserting task ``j`` at position ``n`` earns ``A = v * lam ** t_j`` and delays every
+    later task ``k`` by ``delta = detour / speed``, losing
+    ``B = (1 - lam ** delta) * sum_k v * lam ** t_k``. The gain ``A - B`` is evaluated as
+    ``log A + log(1 - exp(log B - log A))`` with ``logaddexp`` for the sum and
+    ``expm1``/``log1p``-style terms, so no power of ``lam`` is ever formed: at 50 units and
+    ``lam = e^-1`` per unit, ``lam ** t`` is 1e-22 and the linear difference ``A - B`` is
+    pure rounding noise, while its logarithm is exact to a few ulps. Positions with no gain
+    score ``-inf``; appending always gains, so every task's best score is finite.
+    """
+    reach, detour, prefix = insertion_geometry(start_to_task, task_dist, path, tasks)
+    log_lam = math.log(lam)
+    log_value = math.log(task_value)
+    log_a = log_value + log_lam * (prefix[:, None] + reach) / speed
+    # log of sum_{k >= n} v * lam ** t_k for n < L (nothing follows an appended task).
+    log_arrivals = log_value + log_lam * prefix[1:] / speed
+    log_after = np.append(np.logaddexp.accumulate(log_arrivals[::-1])[::-1], -np.inf)
+    with np.errstate(divide="ignore"):  # log(0) = -inf is meant: "no loss" / "no gain"
+        log_b = np.log(-np.expm1(log_lam * detour / speed)) + log_after[:, None]
+        ratio = np.minimum(log_b - log_a, 0.0)
+        gain = np.where(log_b < log_a, log_a + np.log(-np.expm1(ratio)), -np.inf)
+    best = np.argmax(gain, axis=0)
+    return gain[best, np.arange(gain.shape[1])], best
+
+
+@lru_cache(maxsize=16)
+def _convergence_window(adj: Adjacency, agent: int) -> int:
+    """Rounds of agreement an agent needs: its component's diameter, at least 1.
+
+    A change anywhere in the component reaches every member within that many rounds, so
+    agreement held that long is not an echo of stale news.
+    """
+    members = [v for v, d in enumerate(hop_distances(adj, agent)) if d >= 0]
+    return max(1, max(max(hop_distances(adj, v)) for v in members))
+
+
+class CbbaAgent:
+    """One agent's CBBA (see the module docstring); implements ``interface.Allocator``.
+
+    ``score`` is ``"minsum"`` or ``"discounted"``; ``max_bundle`` caps the bundle size
+    (``None``: unlimited); ``lam`` (discount per unit time, in (0, 1)), ``speed`` and
+    ``task_value`` shape the discounted score only and are rejected with ``"minsum"``.
+    """
+
+    def __init__(
+        self,
+        world: World,
+        agent_id: int,
+        *,
+        adjacency: Adjacency | None = None,
+        score: str = "minsum",
+        max_bundle: int | None = None,
+        lam: float | None = None,
+        speed: float | None = None,
+        task_value: float | None = None,
+    ) -> None:
+        if not 0 <= agent_id < world.n_agents:
+            raise ValueError(f"agent_id {agent_id} outside 0..{world.n_agents - 1}")
+        if score not in SCORES:
+            raise ValueError(f"unknown CBBA score '{score}'; choose from {', '.join(SCORES)}")
+        whole = isinstance(max_bundle, (int, np.integer)) and not isinstance(max_bundle, bool)
+        if max_bundle is not None and not (whole and max_bundle >= 1):
+            raise ValueError("max_bundle must be a positive integer or None")
+        raw = world_adjacency(world) if adjacency is None else adjacency
+        adj = tuple(frozenset(int(v) for v in nbrs) for nbrs in raw)  # hashable, canonical
+        if len(adj) != world.n_agents:
+            raise ValueError(f"adjacency has {len(adj)} entries for {world.n_agents} agents")
+        self.agent_id = agent_id
+        self.world = world
+        self.score = score
+        self.max_bundle = max_bundle
+        self._discount = _discount_options(score, lam, speed, task_value)
+        self._neighbours = frozenset(adj[agent_id]) - {agent_id}
+        self._window = _convergence_window(adj, agent_id)
+        self._z = np.full(world.n_tasks, UNASSIGNED, dtype=np.int64)
+        self._y = np.zeros(world.n_tasks, dtype=np.float64)
+        self._s = np.zeros(world.n_agents, dtype=np.float64)
+        self._bundle: list[int] = []  # tasks in the order they were bid on
+        self._path: list[int] = []  # the same tasks in visiting order
+        self._round = 0
+        self._last_plan: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
+        self._stable_rounds = 0
+
+    # -- phase 1 ------------------------------------------------------------------------
+
+    def local_step(self) -> None:
+        """Start a round: grow the bundle greedily against the current winning bids.
+
+        Only tasks the capped bid could still win are scored: with the cap, a task whose
+        holder already beats the cap is out of reach whatever its marginal score.
+        """
+        self._round += 1
+        self._s[self.agent_id] = self._round
+        i, z, y = self.agent_id, self._z, self._y
+        while self.max_bundle is None or len(self._bundle) < self.max_bundle:
+            cap = y[self._bundle[-1]] if self._bundle else np.inf
+            reachable = np.flatnonzero((z != i) & outbids_many(cap, i, y, z))
+            if reachable.size == 0:
+                return
+            scores, positions = self._marginal_scores(reachable)
+            bids = np.minimum(scores, cap)
+            wins = outbids_many(bids, i, y[reachable], z[reachable])
+            if not wins.any():
+                return
+            best = int(np.argmax(np.where(wins, scores, -np.inf)))  # lowest task on ties
+            task = int(reachable[best])
+            self._path.insert(int(positions[best]), task)
+            self._bundle.append(task)
+            z[task], y[task] = i, float(bids[best])
+
+    def _marginal_scores(self, tasks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        start, dist = self.world.agent_dist[self.agent_id], self.world.task_dist
+        if self._discount is None:
+            return minsum_scores(start, dist, self._path, tasks)
+        return discounted_log_gains(start, dist, self._path, tasks, **self._discount)
+
+    def outgoing_state(self) -> AgentState:
+        return AgentState(
+            algorithm=ALGORITHM, sender=self.agent_id, step=self._round,
+            z=readonly(self._z, np.int64), y=readonly(self._y, np.float64),
+            s=readonly(self._s, np.float64), done=self.converged(),
+        )
+
+    # -- phase 2 ------------------------------------------------------------------------
+
+    def incoming_states(self, states: Sequence[AgentState]) -> None:
+        """Consensus with this round's neighbour states, bundle release, convergence count.
+
+        States from non-neighbours, from itself or from another algorithm are ignored; a
+        sender heard twice counts once (its latest step). Senders are processed in index
+        order so the outcome never depends on arrival order.
+        """
+        heard = self._neighbour_states(states)
+        agree = all(np.array_equal(st.z, self._z) and np.array_equal(st.y, self._y)
+                    for st in heard)
+        for state in heard:
+            self._merge(state)
+        self._release_outbid()
+        plan = (tuple(self._bundle), tuple(self._path))
+        if plan != self._last_plan or not agree:
+            self._stable_rounds = 0
+        elif len(heard) == len(self._neighbours):
+            self._stable_rounds += 1
+        # else: an incomplete round neither confirms nor refutes agreement.
+        self._last_plan = plan
+
+    def _neighbour_states(self, states: Sequence[AgentState]) -> list[AgentState]:
+        latest: dict[int, AgentState] = {}
+        for state in states:
+            if state.algorithm != ALGORITHM or state.sender not in self._neighbours:
+                continue
+            validate_state_shape(state, self.world.n_agents, self.world.n_tasks)
+            _validate_table(state, self.world.n_agents)
+            if state.sender not in latest or state.step > latest[state.sender].step:
+                latest[state.sender] = state
+        return [latest[k] for k in sorted(latest)]
+
+    def _merge(self, state: AgentState) -> None:
+        """Apply Table 1 for every task where the sender's (z, y) differs, then timestamps.
+
+        Tasks where both agree need no rule: every row of the table leaves them as they are.
+        """
+        i, k = self.agent_id, state.sender
+        z, y = self._z, self._y
+        differ = np.flatnonzero((state.z != z) | (state.y != y))
+        s_k, s_i = state.s.tolist(), self._s.tolist()
+        for j, z_kj, y_kj in zip(differ.tolist(), state.z[differ].tolist(),
+                                 state.y[differ].tolist()):
+            action = table_action(i, k, z_kj, y_kj, int(z[j]), float(y[j]), s_k, s_i)
+            if action is Action.UPDATE:
+                z[j], y[j] = z_kj, (y_kj if z_kj != UNASSIGNED else 0.0)
+            elif action is Action.RESET:
+                z[j], y[j] = UNASSIGNED, 0.0
+        np.maximum(self._s, state.s, out=self._s)
+        self._s[k] = self._round
+        self._s[i] = self._round
+
+    def _release_outbid(self) -> None:
+        """Drop the first task this agent no longer wins and every task bid after it.
+
+        Later bids were computed on a path that included the lost task, so they are void;
+        those the agent still holds as winner are reset so others can bid on them.
+        """
+        i = self.agent_id
+        lost = next((n for n, j in enumerate(self._bundle) if self._z[j] != i), None)
+        if lost is None:
+            return
+        for j in self._bundle[lost + 1:]:
+            if self._z[j] == i:
+                self._z[j], self._y[j] = UNASSIGNED, 0.0
+        self._bundle = self._bundle[:lost]
+        kept = set(self._bundle)
+        self._path = [j for j in self._path if j in kept]
+
+    # -- results ------------------------------------------------------------------------
+
+    def converged(self) -> bool:
+        """Agreement with every neighbour and an unchanged plan for D complete rounds.
+
+        D is the diameter of the agent's communication graph (1 when fully connected).
+        Rounds missing a neighbour do not count; any disagreement or plan change resets.
+        """
+        return self._stable_rounds >= self._window
+
+    def route(self) -> list[int]:
+        return list(self._path)
+
+    def bundle(self) -> list[int]:
+        """Own tasks in the order they were bid on (the bundle; ``route`` is the path)."""
+        return list(self._bundle)
+
+    def believed_owners(self) -> np.ndarray:
+        return self._z.copy()
+
+
+def _discount_options(score: str, lam: float | None, speed: float | None,
+                      task_value: float | None) -> dict[str, float] | None:
+    """Validated discounted-score parameters, or ``None`` for the min-sum score."""
+    given = {"lam": lam, "speed": speed, "task_value": task_value}
+    if score == "minsum":
+        named = [name for name, value in given.items() if value is not None]
+        if named:
+            raise ValueError(f"{', '.join(named)} only apply to score='discounted'")
+        return None
+    out = {"lam": DEFAULT_LAM if lam is None else float(lam),
+           "speed": DEFAULT_SPEED if speed is None else float(speed),
+           "task_value": DEFAULT_TASK_VALUE if task_value is None else float(task_value)}
+    if not 0.0 < out["lam"] < 1.0:
+        raise ValueError(f"lam must be in (0, 1), got {lam}")
+    for name in ("speed", "task_value"):
+        if not (math.isfinite(out[name]) and out[name] > 0.0):
+            raise ValueError(f"{name} must be a positive finite number, got {given[name]}")
+    return out
+
+
+def _validate_table(state: AgentState, n_agents: int) -> None:
+    """Reject winners outside the team and non-finite bids: both would corrupt the table."""
+    if state.z.size and (state.z.min() < UNASSIGNED or state.z.max() >= n_agents):
+        raise ValueError(f"state from agent {state.sender}: winner outside -1..{n_agents - 1}")
+    if not np.all(np.isfinite(state.y)):
+        raise ValueError(f"state from agent {state.sender}: non-finite bid")
