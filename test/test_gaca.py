@@ -46,12 +46,21 @@ LINE = [(float(x), 0.0) for x in range(5)]  # one preprocessing group 0-1-2-3-4
 
 def test_full_group_claim_enters_at_the_nearer_endpoint():
     world = make_world([(5.0, 0.0)], LINE)
-    action = table(world, initial(world)).best_action(0)
+    config = GacaConfig(split_from_endpoint=False)
+    action = table(world, initial(world), config).best_action(0)
     assert action.kind is Kind.FULL_CLAIM
     assert action.block == (4, 3, 2, 1, 0) and action.bid == pytest.approx(1.0)
     new = after(world, initial(world), action)
     assert new.routes[0] == (4, 3, 2, 1, 0) and not new.runs
     assert new.y[4] == pytest.approx(1.0) and new.y[0] == pytest.approx(1.0)
+
+
+def test_split_claim_from_an_endpoint_stops_inside_the_group():
+    world = make_world([(5.0, 0.0)], LINE)
+    action = table(world, initial(world)).best_action(0)
+    assert action.kind is Kind.SPLIT_CLAIM and action.root == 4 and action.block[-1] != 0
+    new = after(world, initial(world), action)
+    assert new.routes[0] == action.block and len(new.runs) == 1
 
 
 def test_split_claim_from_an_interior_root_leaves_a_canonical_residual():
@@ -194,7 +203,7 @@ def test_greedy_winners_grant_independent_actions_inside_one_component():
     props = [proposal(world, alloc, a, k) for k, a in enumerate(actions)]
     assert len(conflict_components(props)) == 1
     assert conflict_types(props[0], props[2]) == set()
-    assert resolve(world, alloc, props, CONFIG)[3] == [0]
+    assert resolve(world, alloc, props, GacaConfig(winners="component"))[3] == [0]
     assert resolve(world, alloc, props, GacaConfig(winners="greedy"))[3] == [0, 2]
 
 

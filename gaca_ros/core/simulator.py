@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -59,6 +59,38 @@ def default_max_rounds(world: World, adj: Adjacency) -> int:
 RoundObserver = Callable[[int, Sequence[Allocator], Sequence[AgentState]], None]
 
 
+@dataclass(frozen=True)
+class Faults:
+    """Scheduled faults, by round number (rounds count from 1).
+
+    ``kill``: agent -> first round in which it is gone (a SIGKILLed robot: it neither sends
+    nor receives). ``restart``: agent -> round in which a fresh instance of it starts
+    (typically after a kill; a restart without a kill replaces a running robot).
+    ``cut``: ``(a, b, first, last)`` - the link between ``a`` and ``b`` is down in rounds
+    ``first..last`` inclusive.
+    """
+
+    kill: Mapping[int, int] = field(default_factory=dict)
+    restart: Mapping[int, int] = field(default_factory=dict)
+    cut: Sequence[tuple[int, int, int, int]] = ()
+
+    def last_round(self) -> int:
+        """The last round in which something is scheduled to happen."""
+        rounds = [*self.kill.values(), *self.restart.values(), *(c[3] + 1 for c in self.cut)]
+        return max(rounds, default=0)
+
+    def alive(self, agent: int, round_: int) -> bool:
+        killed = self.kill.get(agent)
+        restarted = self.restart.get(agent)
+        if killed is None or round_ < killed:
+            return True
+        return restarted is not None and restarted > killed and round_ >= restarted
+
+    def link_up(self, a: int, b: int, round_: int) -> bool:
+        return not any({a, b} == {x, y} and first <= round_ <= last
+                       for x, y, first, last in self.cut)
+
+
 def simulate(
     world: World,
     algorithm: str = "gaca",
@@ -69,12 +101,18 @@ def simulate(
     seed: int = 0,
     max_rounds: int | None = None,
     refine: bool = False,
+    faults: Faults | None = None,
     observer: RoundObserver | None = None,
 ) -> RunResult:
-    """Run ``algorithm`` on ``world`` to convergence over synchronous rounds."""
+    """Run ``algorithm`` on ``world`` to convergence over synchronous rounds.
+
+    With ``faults`` the run does not stop before the last scheduled fault has happened,
+    and convergence is judged over the robots still running.
+    """
     if not 0.0 <= loss < 1.0:
         raise ValueError("loss must be in [0, 1)")
     started = time.perf_counter()
+    faults = faults or Faults()
     adj = world_adjacency(world, topology)
     parts = components(adj)
     if len(parts) > 1:
@@ -82,35 +120,66 @@ def simulate(
                          0, False, time.perf_counter() - started, refine,
                          reason=f"communication graph is disconnected ({len(parts)} parts)")
     cap = default_max_rounds(world, adj) if max_rounds is None else max_rounds
+    cap = max(cap, faults.last_round() + 1)
     rng = np.random.default_rng(seed)
-    agents = [make_allocator(algorithm, world, i, adjacency=adj, **(options or {}))
-              for i in range(world.n_agents)]
+
+    def fresh(i: int) -> Allocator:
+        return make_allocator(algorithm, world, i, adjacency=adj, **(options or {}))
+
+    agents = [fresh(i) for i in range(world.n_agents)]
     rounds = 0
-    while rounds < cap and not all(a.converged() for a in agents):
+
+    def running() -> list[Allocator]:
+        return [a for a in agents if faults.alive(a.agent_id, rounds)]
+
+    def settled() -> bool:
+        """Every running robot has converged and none still counts on a dead one."""
+        alive = running()
+        dead = set(range(world.n_agents)) - {a.agent_id for a in alive}
+        return all(a.converged() for a in alive) and not any(
+            dead & set(a.believed_owners().tolist()) for a in alive)
+
+    while rounds < cap and (rounds < faults.last_round() or not settled()):
         rounds += 1
-        for agent in agents:
+        for i, when in faults.restart.items():
+            if when == rounds:
+                agents[i] = fresh(i)
+        live = running()
+        for agent in live:
             agent.local_step()
-        states = [agent.outgoing_state() for agent in agents]
-        for agent in agents:
-            heard = sorted(adj[agent.agent_id])
+        states = {agent.agent_id: agent.outgoing_state() for agent in live}
+        for agent in live:
+            heard = [k for k in sorted(adj[agent.agent_id]) if k in states
+                     and faults.link_up(agent.agent_id, k, rounds)]
             if loss > 0.0:
                 keep = rng.random(len(heard)) >= loss
                 heard = [k for k, kept in zip(heard, keep) if kept]
             agent.incoming_states([states[k] for k in heard])
         if observer is not None:
-            observer(rounds, agents, states)
-    return _finish(world, algorithm, agents, rounds, cap, started, refine)
+            observer(rounds, agents, list(states.values()))
+    return _finish(world, algorithm, agents, running(), rounds, cap, started, refine, adj)
 
 
-def _finish(world: World, algorithm: str, agents: Sequence[Allocator], rounds: int, cap: int,
-            started: float, refine: bool) -> RunResult:
-    routes = [list(a.route()) for a in agents]
-    converged = all(a.converged() for a in agents)
+def _finish(world: World, algorithm: str, agents: Sequence[Allocator],
+            survivors: Sequence[Allocator], rounds: int, cap: int, started: float,
+            refine: bool, adj: Adjacency) -> RunResult:
+    alive = {a.agent_id for a in survivors}
+    lost = sorted(set(range(world.n_agents)) - alive)
+    routes = [list(a.route()) if a.agent_id in alive else [] for a in agents]
+    converged = bool(survivors) and all(a.converged() for a in survivors)
     reason = None if converged else f"no convergence within {cap} rounds"
     if converged:
-        owners = [a.believed_owners() for a in agents]
+        owners = [a.believed_owners() for a in survivors]
         if any(not np.array_equal(owners[0], o) for o in owners[1:]):
             converged, reason = False, "agents disagree on task owners"
+            parts = components(tuple(frozenset(adj[i] & alive) if i in alive else frozenset()
+                                     for i in range(world.n_agents)))
+            groups = [p for p in parts if p[0] in alive]
+            if len(groups) > 1:
+                reason = (f"the surviving robots are split into {len(groups)} groups that "
+                          f"cannot reach each other ({groups}); each allocated on its own")
+        elif set(owners[0].tolist()) & set(lost):
+            converged, reason = False, f"tasks still held by lost robots {lost}"
         elif problems := allocation_problems(world, routes):
             converged, reason = False, "; ".join(problems)
     if converged and refine:
@@ -118,5 +187,6 @@ def _finish(world: World, algorithm: str, agents: Sequence[Allocator], rounds: i
 
         routes = refine_routes(world, routes)
     cost = world.allocation_cost(routes) if converged else None
+    extra = {"lost": lost} if lost else {}
     return RunResult(world.name, algorithm, cost, routes, rounds, converged,
-                     time.perf_counter() - started, refine, reason=reason)
+                     time.perf_counter() - started, refine, reason=reason, extra=extra)

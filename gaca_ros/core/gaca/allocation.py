@@ -68,12 +68,18 @@ def write_runs(groups: Groups, g: int, z: np.ndarray, o: np.ndarray, y: np.ndarr
 
 
 class Allocation:
-    """One consistent ``(z, o, y)`` with its routes and unassigned runs derived once."""
+    """One consistent ``(z, o, y)`` with its routes and unassigned runs derived once.
 
-    def __init__(self, z: np.ndarray, o: np.ndarray, y: np.ndarray, n_agents: int) -> None:
+    ``live`` is the set of agents taking part (all of them unless some fell silent and were
+    released); it is part of what every agent must agree on, so it is in the digest.
+    """
+
+    def __init__(self, z: np.ndarray, o: np.ndarray, y: np.ndarray, n_agents: int,
+                 live: frozenset[int] | None = None) -> None:
         for arr in (z, o, y):
             arr.setflags(write=False)
         self.z, self.o, self.y, self.n_agents = z, o, y, n_agents
+        self.live = frozenset(range(n_agents)) if live is None else frozenset(live)
         order = np.lexsort((o, z))
         zs = z[order]
         cuts = np.flatnonzero(np.diff(zs)) + 1
@@ -105,12 +111,24 @@ class Allocation:
         """Short content hash: two agents with equal digests hold the same allocation."""
         h = hashlib.blake2b(digest_size=8)
         for arr in (self.z, self.o, self.y):
-            h.update(np.ascontiguousarray(arr).tobytes())
+            h.update(np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<")).tobytes())
+        h.update(",".join(map(str, sorted(self.live))).encode())
         return h.hexdigest()
 
     def same_lists(self, z: np.ndarray, o: np.ndarray, y: np.ndarray) -> bool:
         return (np.array_equal(self.z, z) and np.array_equal(self.o, o)
                 and np.array_equal(self.y, y))
+
+    def released(self, groups: Groups, agents: frozenset[int]) -> "Allocation":
+        """These lists with ``agents``' routes returned to the unassigned pool."""
+        gone = np.isin(self.z, list(agents)) & (self.z >= 0)
+        if not gone.any():
+            return Allocation(self.z, self.o, self.y, self.n_agents, self.live - agents)
+        z, o, y = self.z.copy(), self.o.copy(), self.y.copy()
+        z[gone] = -1
+        for g in sorted(set(groups.group_of[gone].tolist())):
+            write_runs(groups, g, z, o, y)
+        return Allocation(z, o, y, self.n_agents, self.live - agents)
 
     def owners(self) -> np.ndarray:
         """Owner per task, ``-1`` for unassigned (the simulator's agreement check)."""

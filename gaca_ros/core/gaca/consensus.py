@@ -40,14 +40,22 @@ class Delta:
     z: tuple[int, ...]
     o: tuple[int, ...]
     y: tuple[float, ...]
+    #: a tombstone: the agent fell silent, its tasks return to the pool (see agent.py)
+    lost: bool = False
+    #: agents this proposal asks to (re)admit as live participants
+    joins: tuple[int, ...] = ()
 
     def __hash__(self) -> int:
         # deltas key the shared commit memo, so their hash is computed once
         cached = self.__dict__.get("_hash")
         if cached is None:
-            cached = hash((self.tasks, self.z, self.o, self.y))
+            cached = hash((self.tasks, self.z, self.o, self.y, self.lost, self.joins))
             object.__setattr__(self, "_hash", cached)
         return cached
+
+    @property
+    def empty(self) -> bool:
+        return not (self.tasks or self.lost or self.joins)
 
     @classmethod
     def between(cls, base: Allocation, z: np.ndarray, o: np.ndarray,
@@ -64,16 +72,25 @@ class Delta:
             z[idx], o[idx], y[idx] = self.z, self.o, self.y
         return z, o, y
 
-    def to_wire(self, agent: int, iteration: int) -> dict[str, Any]:
-        """The JSON form used when relaying another agent's proposal."""
-        return {"agent": agent, "iteration": iteration, "tasks": list(self.tasks),
-                "z": list(self.z), "o": list(self.o), "y": list(self.y)}
+    def to_wire(self, agent: int, iteration: int, digest: str) -> dict[str, Any]:
+        """The JSON form used when relaying another agent's proposal; ``digest`` names the
+        committed lists it applies to."""
+        return {"agent": agent, "iteration": iteration, "digest": digest,
+                "tasks": list(self.tasks), "z": list(self.z), "o": list(self.o),
+                "y": list(self.y), "lost": self.lost, "joins": list(self.joins)}
+
+    @classmethod
+    def from_wire(cls, item: dict[str, Any]) -> "Delta":
+        return cls(tuple(item["tasks"]), tuple(item["z"]), tuple(item["o"]),
+                   tuple(item["y"]), bool(item.get("lost", False)),
+                   tuple(item.get("joins", ())))
 
     def entries(self) -> dict[int, tuple[int, int, float]]:
         return {t: (zz, oo, yy) for t, zz, oo, yy in zip(self.tasks, self.z, self.o, self.y)}
 
 
 EMPTY = Delta((), (), (), ())
+TOMBSTONE = Delta((), (), (), (), lost=True)
 
 
 class Proposal:

@@ -67,6 +67,8 @@ class Outcome:
     changed: bool
     winners: tuple[int, ...]
     invalid: tuple[int, ...]
+    lost: tuple[int, ...] = ()
+    joined: tuple[int, ...] = ()
 
 
 def validate(world: World, base: Allocation, config: GacaConfig, sender: int,
@@ -105,6 +107,9 @@ def _commit(world: World, base: Allocation, config: GacaConfig,
     groups = groups_of(world)
     proposals: list[Proposal] = []
     invalid: list[int] = []
+    lost = frozenset(m for m, d in received.items() if d.lost)
+    joined = frozenset(j for d in received.values() for j in d.joins
+                       if 0 <= j < base.n_agents) - base.live
     for sender in sorted(received):
         delta = received[sender]
         action = validate(world, base, config, sender, delta) if delta.tasks else None
@@ -115,7 +120,16 @@ def _commit(world: World, base: Allocation, config: GacaConfig,
             continue
         lists = apply_action(world, groups, base, action, config)
         proposals.append(Proposal(sender, base, action, Delta.between(base, *lists)))
-    if all(p.action is None for p in proposals):
+    if all(p.action is None for p in proposals) and not lost and not joined:
         return Outcome(base, False, (), tuple(invalid))
-    z, o, y, winners = resolve(world, base, proposals, config)
-    return Outcome(Allocation(z, o, y, base.n_agents), True, tuple(winners), tuple(invalid))
+    winners: list[int] = []
+    after = base
+    if any(p.action is not None for p in proposals):
+        z, o, y, winners = resolve(world, base, proposals, config)
+        after = Allocation(z, o, y, base.n_agents, base.live)
+    if lost - joined:
+        after = after.released(groups, lost - joined)
+    if joined:
+        after = Allocation(after.z, after.o, after.y, after.n_agents, after.live | joined)
+    return Outcome(after, True, tuple(winners), tuple(invalid), tuple(sorted(lost - joined)),
+                   tuple(sorted(joined)))
