@@ -1,0 +1,106 @@
+"""``gaca experiment``: run algorithms and the MILP oracle over many worlds, one record each.
+
+Records go to ``--out`` as JSON lines (a CSV copy beside it); a re-run skips the worlds
+already there. Exit codes: 0 done, 1 an algorithm raised (records so far are kept), 2 bad
+input (nothing written), 130 interrupted (records so far are kept).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from gaca_ros.cli import UsageError
+from gaca_ros.cli.solve import add_run_arguments
+from gaca_ros.core.world import World, load_worlds
+from gaca_ros.experiment import (PROTOCOLS, parse_algorithms, preflight, protocol_worlds,
+                                 run_experiment, run_settings)
+from gaca_ros.records import read_records
+from gaca_ros.report import format_summary, summarize
+
+TRANSPORTS = ("inproc", "ros")
+DEFAULT_ALGORITHMS = "gaca,cbba-discounted,cbba-minsum"
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("experiment", help="run algorithms + MILP oracle over many worlds",
+                       description=__doc__.split("\n\n")[0])
+    p.add_argument("--transport", choices=TRANSPORTS, default="inproc",
+                   help="inproc: simulator in worker processes (default); ros: one rclpy "
+                   "node per robot")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--worlds", type=Path, help="world file (JSON object or list)")
+    source.add_argument("--protocol", choices=PROTOCOLS,
+                        help="paper: 5/10/15/20 agents x --per-size worlds; variety: agents "
+                        "5-20 x tasks 10-50 x --per-cell worlds")
+    p.add_argument("--per-size", type=int, default=20,
+                   help="worlds per swarm size for --protocol paper (default: 20; the "
+                   "paper used 1000)")
+    p.add_argument("--per-cell", type=int, default=5,
+                   help="worlds per (agents, tasks) cell for --protocol variety (default: 5)")
+    p.add_argument("--world-seed", type=int, default=0,
+                   help="seed of the generated worlds (default: 0; --seed is for faults)")
+    p.add_argument("--algorithms", default=DEFAULT_ALGORITHMS,
+                   help="comma-separated labels: gaca, gaca+refine, cbba-minsum, "
+                   f"cbba-discounted, ... (default: {DEFAULT_ALGORITHMS}); the MILP oracle "
+                   "always runs")
+    p.add_argument("--jobs", type=int, default=0,
+                   help="worker processes (default 0: one per core)")
+    p.add_argument("--out", type=Path, required=True,
+                   help="results file (JSONL, appended to; CSV written beside it)")
+    add_run_arguments(p)
+    p.set_defaults(run=run)
+
+
+def selected_worlds(args: argparse.Namespace) -> list[World]:
+    """The worlds of ``--worlds`` or ``--protocol``, validated before anything is written."""
+    if args.per_size < 1 or args.per_cell < 1:
+        raise UsageError("--per-size and --per-cell must be at least 1")
+    if args.worlds is None:
+        return protocol_worlds(args.protocol, per_size=args.per_size, per_cell=args.per_cell,
+                               seed=args.world_seed)
+    worlds = load_worlds(args.worlds)
+    if not worlds:
+        raise UsageError(f"{args.worlds} holds no worlds")
+    return worlds
+
+
+def _check_out(path: Path) -> None:
+    if path.is_dir():
+        raise UsageError(f"--out {path} is a directory")
+    if path.exists():
+        read_records(path)  # a file that is not a results file is an error, not appended to
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.jobs < 0:
+        raise UsageError("--jobs must be 0 (all cores) or more")
+    settings = run_settings(args)
+    labels = parse_algorithms(args.algorithms, settings)
+    worlds = selected_worlds(args)
+    _check_out(args.out)
+    try:
+        preflight(labels, settings)
+        if args.transport == "ros":
+            run_ros(worlds, labels, args.out, settings)
+        else:
+            run_experiment(worlds, labels, args.out, settings=settings,
+                           jobs=args.jobs or None)
+    except RuntimeError as exc:  # an algorithm raised, or the ROS fleet failed
+        kept = f"; records so far kept in {args.out}" if args.out.exists() else ""
+        print(f"gaca experiment: error: {exc}{kept}", file=sys.stderr)
+        return 1
+    sys.stdout.write(format_summary(summarize(read_records(args.out))))
+    return 0
+
+
+def run_ros(worlds: list[World], labels: tuple[str, ...], out: Path,
+            settings: argparse.Namespace) -> None:
+    """``--transport ros``: ``gaca_ros.ros.fleet`` runs one node per robot and writes the
+    same records (its coordinator uses ``records.record_from_run``)."""
+    try:
+        from gaca_ros.ros.fleet import run_ros_experiment
+    except ImportError as exc:
+        raise UsageError(f"--transport ros is not available: {exc}") from None
+    run_ros_experiment(worlds, labels, out, settings=settings, progress=sys.stderr)

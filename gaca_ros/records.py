@@ -1,0 +1,260 @@
+"""Experiment records: one JSON line per (world, algorithm), the contract between runners.
+
+The in-process experiment runner and the ROS coordinator both write :class:`Record` lines
+through :class:`RecordWriter`, so the plots and the report never care which transport
+produced a result. The file is append-only and flushed after every write: a crash or
+Ctrl-C loses nothing already written, and the only damage a crash can do (a truncated
+last line) is repaired when the file is reopened for resuming. A CSV copy with the same
+stem is regenerated on close for spreadsheet users.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any, Iterable
+
+from gaca_ros.core.algorithms import ALGORITHMS
+from gaca_ros.core.metrics import percent_optimality
+from gaca_ros.core.simulator import RunResult
+from gaca_ros.core.world import World
+
+#: CBBA scoring variants, each its own label (``cbba-minsum``, ``cbba-discounted``).
+CBBA_SCORES = ("minsum", "discounted")
+#: Label suffix of runs whose routes were locally reordered after convergence.
+REFINE_SUFFIX = "+refine"
+#: Label and algorithm name of the exact MILP oracle.
+ORACLE = "milp"
+
+
+class RecordError(ValueError):
+    """A results file or record is malformed; the message names the file and line."""
+
+
+@dataclass
+class Record:
+    """The outcome of one algorithm on one world, with the oracle's optimum attached.
+
+    ``percent_optimality`` is set only when the optimum is *proven* (``proven``) and the run
+    produced a valid allocation; an unproven optimum would make the metric meaningless, so
+    such records keep ``percent_optimality = None`` and summaries count them as excluded.
+    """
+
+    world: str
+    algorithm: str
+    agents: int
+    tasks: int
+    side: float | None = None
+    cost: float | None = None
+    routes: list[list[int]] = field(default_factory=list)
+    optimum: float | None = None
+    proven: bool = False
+    percent_optimality: float | None = None
+    iterations: int | None = None
+    converged: bool = False
+    seconds: float = 0.0
+    refine: bool = False
+    transport: str = "inproc"
+    topology: str = "full"
+    loss: float = 0.0
+    cbba_score: str | None = None
+    reason: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def key(self) -> tuple[str, str]:
+        """What a resumed run checks to skip work: (world name, algorithm label)."""
+        return (self.world, self.algorithm)
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON line's object; floats rounded so files diff cleanly across machines."""
+        out = asdict(self)
+        for name in ("cost", "optimum", "percent_optimality"):
+            if out[name] is not None:
+                out[name] = round(out[name], 9)
+        out["seconds"] = round(out["seconds"], 6)
+        return out
+
+    @classmethod
+    def from_json(cls, data: Any) -> Record:
+        """Inverse of :meth:`to_json`; unknown keys are kept in ``extra``, never dropped."""
+        if not isinstance(data, dict):
+            raise RecordError("a record must be a JSON object")
+        missing = [k for k in ("world", "algorithm", "agents", "tasks") if k not in data]
+        if missing:
+            raise RecordError(f"record lacks field(s) {', '.join(missing)}")
+        known = {f.name for f in fields(cls)}
+        values = {k: v for k, v in data.items() if k in known}
+        extra = dict(values.pop("extra", None) or {})
+        extra.update({k: v for k, v in data.items() if k not in known})
+        return cls(**values, extra=extra)
+
+
+def algorithm_label(algorithm: str, refine: bool = False, cbba_score: str | None = None) -> str:
+    """The label records and plots use: ``gaca``, ``gaca+refine``, ``cbba-minsum``, ``milp``.
+
+    CBBA's scoring changes the algorithm's behaviour, so it is part of the label; refinement
+    is a post-processing step and shows as a suffix. The oracle is never refined.
+    """
+    base = f"cbba-{cbba_score or CBBA_SCORES[0]}" if algorithm == "cbba" else algorithm
+    return base + REFINE_SUFFIX if refine and algorithm != ORACLE else base
+
+
+def parse_label(label: str) -> tuple[str, bool, str | None]:
+    """Inverse of :func:`algorithm_label`: (algorithm, refine, cbba_score).
+
+    ``cbba`` alone gives ``cbba_score=None`` so callers can apply their own default (which
+    :func:`algorithm_label` turns into ``minsum``). Raises :class:`RecordError` when the
+    label names no known algorithm.
+    """
+    base, refine = label, False
+    if label.endswith(REFINE_SUFFIX):
+        base, refine = label[: -len(REFINE_SUFFIX)], True
+    algorithm, _, score = base.partition("-")
+    if algorithm == "cbba" and (not score or score in CBBA_SCORES):
+        return algorithm, refine, score or None
+    if not score and (algorithm in ALGORITHMS or (algorithm == ORACLE and not refine)):
+        return algorithm, refine, None
+    known = [*ALGORITHMS, *(f"cbba-{s}" for s in CBBA_SCORES), ORACLE]
+    raise RecordError(f"unknown algorithm label '{label}'; choose from {', '.join(known)} "
+                      f"(append {REFINE_SUFFIX} to refine routes)")
+
+
+def record_from_run(
+    world: World,
+    run: RunResult,
+    *,
+    optimum: float | None,
+    proven: bool,
+    transport: str = "inproc",
+    topology: str = "full",
+    loss: float = 0.0,
+    cbba_score: str | None = None,
+) -> Record:
+    """Turn one run and the world's oracle result into a record.
+
+    ``topology`` is recorded as ``comm`` when the world carries its own edges, because
+    those override any named topology (see ``core.topology.world_adjacency``). CBBA's score
+    defaults to the one ``cli.solve.solve_world`` leaves in ``run.extra``.
+    """
+    extra = {k: v for k, v in run.extra.items() if k != "cbba_score"}
+    score = (cbba_score or run.extra.get("cbba_score")) if run.algorithm == "cbba" else None
+    percent = None
+    if proven and optimum is not None and run.cost is not None:
+        value = percent_optimality(run.cost, optimum)
+        percent = value if math.isfinite(value) else None
+    return Record(
+        world=world.name, algorithm=algorithm_label(run.algorithm, run.refine, score),
+        agents=world.n_agents, tasks=world.n_tasks, side=world.side, cost=run.cost,
+        routes=[list(map(int, r)) for r in run.routes], optimum=optimum, proven=proven,
+        percent_optimality=percent, iterations=run.iterations, converged=run.converged,
+        seconds=run.seconds, refine=run.refine, transport=transport,
+        topology="comm" if world.comm is not None else topology, loss=loss,
+        cbba_score=score, reason=run.reason, extra=extra)
+
+
+def _parse(data: bytes, source: str) -> tuple[list[Record], int]:
+    """Records of a JSONL file and the byte offset where the intact part ends.
+
+    Only the last line may be broken (a crash mid-write); a broken line elsewhere means the
+    file is not ours or was edited, which is an error rather than something to skip.
+    """
+    records: list[Record] = []
+    lines = data.split(b"\n")
+    offset = 0
+    for number, line in enumerate(lines, start=1):
+        end = offset + len(line) + (number < len(lines))
+        if line.strip():
+            try:
+                records.append(Record.from_json(json.loads(line)))
+            except (ValueError, TypeError) as exc:
+                if number >= len(lines) - (data.endswith(b"\n")):
+                    return records, offset
+                raise RecordError(f"{source}:{number}: not a record ({exc})") from None
+        offset = end
+    return records, offset
+
+
+def read_records(path: str | Path) -> list[Record]:
+    """All records of a results file, ignoring a truncated last line (the file is untouched)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise RecordError(f"{path}: cannot read ({exc.strerror})") from None
+    return _parse(data, str(path))[0]
+
+
+def csv_path(path: str | Path) -> Path:
+    """Where the CSV copy of a results file lives: same stem, ``.csv``."""
+    return Path(path).with_suffix(".csv")
+
+
+def _csv_cell(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, (list, dict, bool)):
+        return json.dumps(value)
+    return value
+
+
+def write_csv(records: Iterable[Record], path: str | Path) -> None:
+    """Write records as CSV (routes and extra JSON-encoded), atomically via a temp file."""
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    names = [f.name for f in fields(Record)]
+    with tmp.open("w", newline="", encoding="utf-8") as fh:
+        out = csv.writer(fh)
+        out.writerow(names)
+        for record in records:
+            row = record.to_json()
+            out.writerow([_csv_cell(row[n]) for n in names])
+    os.replace(tmp, path)
+
+
+class RecordWriter:
+    """Append records to a JSONL results file, resuming whatever it already holds.
+
+    Opening repairs a truncated last line left by a crash, so the next append starts on a
+    fresh line. Every :meth:`write` is flushed at once. :meth:`close` (or leaving the
+    ``with`` block, also on Ctrl-C) regenerates the CSV copy from every record in the file.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        data = self.path.read_bytes() if self.path.exists() else b""
+        self.records, intact = _parse(data, str(self.path))
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._fh = self.path.open("ab")
+        if intact < len(data):
+            self._fh.truncate(intact)
+        elif data and not data.endswith(b"\n"):
+            self._fh.write(b"\n")
+        self._fh.flush()
+
+    def done_keys(self) -> set[tuple[str, str]]:
+        """(world, label) pairs already in the file, for skipping them on resume."""
+        return {r.key for r in self.records}
+
+    def write(self, records: Iterable[Record]) -> None:
+        """Append records in one flushed write, so a world's records land together."""
+        batch = list(records)
+        self._fh.write(b"".join(json.dumps(r.to_json()).encode() + b"\n" for r in batch))
+        self._fh.flush()
+        self.records.extend(batch)
+
+    def close(self) -> None:
+        if self._fh.closed:
+            return
+        self._fh.close()
+        write_csv(self.records, csv_path(self.path))
+
+    def __enter__(self) -> RecordWriter:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()

@@ -1,0 +1,323 @@
+"""The ``robot`` node: one robot of the fleet, a thin adapter around one allocator.
+
+On every world message the robot builds its allocator with ``make_allocator`` (used
+unchanged) and a :class:`~gaca_ros.ros.rounds.RoundSync`, which owns the round protocol and
+the termination handshake. This node only turns messages into core types and back, runs
+the timer and applies QoS; every rule lives in pure, tested modules. When the robot stops it
+publishes its result (``result.v1``) and its route as ``nav_msgs/Path`` on
+``robot_<id>/route``, then waits for the next world.
+
+``robot_ids`` runs several robots in one process on one executor (large fleets on one
+machine); each is its own node ``robot_<id>`` with its own subscriptions.
+
+Robots spin on rclpy's events executor where available: every robot takes every other
+robot's state each round, and measured here it costs a sixth of the CPU per message of
+the default executor, which on a loaded machine is most of a round's latency.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import Counter
+from contextlib import suppress
+from functools import lru_cache
+from typing import Callable, Sequence
+
+import numpy as np
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+
+from gaca_ros import codec
+from gaca_ros.codec import CodecError, Counters, ResultMessage, StateMessage, WorldMessage
+from gaca_ros.records import ORACLE
+from gaca_ros.ros import params, qos, topics
+from gaca_ros.ros.rounds import Outcome, RoundSync, RoundTiming, start_world
+
+#: Seconds between two log lines about the same kind of dropped message.
+LOG_THROTTLE = 5.0
+#: World ids remembered as done, so a re-delivered world is not run twice.
+DONE_MEMORY = 256
+
+
+@lru_cache(maxsize=512)
+def _decode_state(text: str, world_id: str, algorithm: str, n_agents: int, n_tasks: int,
+                  max_bytes: int) -> StateMessage:
+    """Decoded states are immutable, so robots sharing a process decode each message once."""
+    return codec.decode_state(text, world_id=world_id, algorithm=algorithm, n_agents=n_agents,
+                              n_tasks=n_tasks, max_bytes=max_bytes)
+
+
+class RobotNode(Node):
+    """One robot (see the module docstring). ``robot_id`` overrides the parameter."""
+
+    def __init__(self, robot_id: int | None = None, **kwargs) -> None:
+        name = "robot" if robot_id is None else topics.robot_node_name(robot_id)
+        if robot_id is not None:
+            kwargs["parameter_overrides"] = [*kwargs.get("parameter_overrides", ()),
+                                             Parameter("robot_id", value=robot_id)]
+        super().__init__(name, **kwargs)
+        self.params = params.declare(self, params.ROBOT)
+        self.robot_id: int = self.params.robot_id
+        self.timing = RoundTiming(self.params.round_timeout, self.params.dropout_timeout,
+                                  self.params.resend_period)
+        state_qos = qos.state(self.params.fleet_size)
+        self._world_sub = self.create_subscription(String, topics.WORLD, self._on_world,
+                                                   qos.world_reader())
+        self._state_sub = self.create_subscription(String, topics.STATE, self._on_state,
+                                                   state_qos)
+        self._state_pub = self.create_publisher(String, topics.STATE, state_qos)
+        self._result_pub = self.create_publisher(String, topics.RESULT, qos.result())
+        self._route_pub = self.create_publisher(Path, topics.route_topic(self.robot_id),
+                                                qos.latched())
+        self._timer = self.create_timer(self.timing.resend_period / 2, self._on_tick)
+        self._inject = np.random.default_rng([self.params.inject_seed, self.robot_id])
+        self._world: WorldMessage | None = None
+        self._sync: RoundSync | None = None
+        self._waiting_since: float | None = None  # world received, DDS not matched yet
+        self._done: list[str] = []
+        self._reset_counters()
+
+    # -------------------------------------------------------------- callbacks
+
+    def _on_world(self, msg: String) -> None:
+        try:
+            world_msg = codec.decode_world(msg.data, max_agents=self.params.max_agents,
+                                           max_tasks=self.params.max_tasks,
+                                           max_bytes=self.params.max_message_bytes)
+        except CodecError as exc:
+            self._reject("world", exc)
+            return
+        current = self._world.world_id if self._world is not None else None
+        if world_msg.world_id in self._done or world_msg.world_id == current:
+            return  # a re-delivery (transient local) of a world already run
+        if self._sync is not None and not self._sync.finished:
+            self.get_logger().warning(f"world {current} superseded by {world_msg.world_id}")
+            self._publish_states([self._sync.abort(f"superseded by {world_msg.world_id}")])
+        self._sync = None
+        self._world = None
+        self._waiting_since = None
+        if world_msg.algorithm == ORACLE:
+            return  # a world only the oracle answers
+        if not 0 <= self.robot_id < world_msg.world.n_agents:
+            self.get_logger().info(f"idle in world {world_msg.world_id}: robot "
+                                   f"{self.robot_id} is not one of its "
+                                   f"{world_msg.world.n_agents} agents")
+            return
+        self._world = world_msg
+        self._reset_counters()
+        now = time.monotonic()
+        self._started = now
+        try:
+            started = start_world(world_msg, self.robot_id, now=now, timing=self.timing)
+        except Exception as exc:  # noqa: BLE001 - e.g. options the algorithm refuses
+            self.get_logger().error(f"world {world_msg.world_id}: cannot start: {exc}")
+            self._report(Outcome(0, 0, False, (), (), f"cannot start: {exc}"))
+            return
+        if isinstance(started, Outcome):
+            self._report(started)
+            return
+        self._sync = started
+        self._waiting_since = now
+        self._start_when_matched(now)
+
+    def _on_state(self, msg: String) -> None:
+        world, sync = self._world, self._sync
+        if world is None or sync is None:
+            return
+        self._received += 1
+        if self.params.inject_loss > 0.0 and self._inject.random() < self.params.inject_loss:
+            self._dropped["injected"] += 1
+            return
+        try:
+            state = _decode_state(msg.data, world.world_id, world.algorithm,
+                                  world.world.n_agents, world.world.n_tasks,
+                                  self.params.max_message_bytes)
+        except CodecError as exc:
+            if exc.reason != "world_id":  # states of the previous world are routine
+                self._reject("state", exc)
+            self._dropped[exc.reason] += 1
+            return
+        self._step(lambda now: sync.offer(state, now))
+
+    def _on_tick(self) -> None:
+        if self._waiting_since is not None:
+            self._start_when_matched(time.monotonic())
+        elif self._sync is not None:
+            self._step(self._sync.tick)
+
+    def _start_when_matched(self, now: float) -> None:
+        """Begin round 1 once DDS has matched the state topic with every robot of the world
+        (or after a round timeout): a state published before matching reaches nobody, and
+        would cost a resend period per unmatched peer. States that arrive meanwhile wait
+        in the synchroniser's inbox."""
+        assert self._world is not None and self._sync is not None
+        n = self._world.world.n_agents
+        matched = self._state_pub.get_subscription_count() >= n and \
+            self._state_sub.get_publisher_count() >= n
+        if matched or now - self._waiting_since > self.timing.round_timeout:
+            self._waiting_since = None
+            self._step(self._sync.start)
+
+    # ---------------------------------------------------------------- helpers
+
+    def _step(self, action: Callable[[float], Sequence[StateMessage]]) -> None:
+        """Run one synchroniser step, publish what it returns, report when it stops.
+
+        The allocator and the payload it produces are beyond this node's control: if either
+        fails (an exception, or a state the schema refuses), this robot gives the world up
+        and reports why, but the node lives on for the next world.
+        """
+        sync = self._sync
+        assert sync is not None
+        was_finished, timeouts, lost = sync.finished, sync.counters.timeouts, \
+            set(sync.counters.lost_peers)
+        try:
+            out = list(action(time.monotonic()))
+            self._publish_states(out)
+        except Exception as exc:  # noqa: BLE001 - see the docstring
+            self.get_logger().error(f"world {sync.world_id}: giving up: {exc!r}")
+            out = [sync.abort(f"{type(exc).__name__}: {exc}")]
+            with suppress(CodecError):
+                self._publish_states(out)
+        if sync.counters.timeouts > timeouts:
+            self.get_logger().warning(f"world {sync.world_id}: round {sync.round} timed out "
+                                      "waiting for neighbours; proceeding with what it has")
+        for peer in sorted(set(sync.counters.lost_peers) - lost):
+            self.get_logger().warning(f"world {sync.world_id}: neighbour {peer} lost "
+                                      f"(silent for {self.timing.dropout_timeout} s)")
+        if sync.finished and not was_finished:
+            assert sync.outcome is not None
+            if sync.final_message is not None and sync.final_message not in out:
+                with suppress(CodecError):
+                    self._publish_states([sync.final_message])
+            self._report(sync.outcome)
+
+    def _publish_states(self, messages: Sequence[StateMessage | None]) -> None:
+        world = self._world
+        if world is None:
+            return
+        for message in messages:
+            if message is None:
+                continue
+            text = codec.encode_state(message, n_agents=world.world.n_agents,
+                                      n_tasks=world.world.n_tasks)
+            self._state_pub.publish(String(data=text))
+            self._sent += 1
+            self._sent_bytes += len(text)
+
+    def _report(self, outcome: Outcome) -> None:
+        """Publish the result and the route of the world just finished."""
+        world_msg = self._world
+        assert world_msg is not None
+        world = world_msg.world
+        route = list(outcome.route)
+        if world_msg.refine and outcome.converged and route:
+            from gaca_ros.core.refine import refine_routes
+
+            mine = [route if i == self.robot_id else [] for i in range(world.n_agents)]
+            route = list(refine_routes(world, mine)[self.robot_id])
+        sync = self._sync
+        resends = timeouts = 0
+        lost: tuple[int, ...] = ()
+        if sync is not None:
+            resends, timeouts = sync.counters.resends, sync.counters.timeouts
+            lost = tuple(sorted(sync.counters.lost_peers))
+        result = ResultMessage(
+            world_id=world_msg.world_id, robot=self.robot_id, route=tuple(route),
+            iterations=outcome.iterations, rounds=outcome.rounds, converged=outcome.converged,
+            cost=world.route_cost(self.robot_id, route),
+            owners=outcome.owners if outcome.owners else (-1,) * world.n_tasks,
+            reason=outcome.reason, seconds=time.monotonic() - self._started,
+            counters=Counters(sent=self._sent, sent_bytes=self._sent_bytes,
+                              received=self._received, resends=resends, timeouts=timeouts,
+                              lost_peers=lost, dropped=self._drop_counts()))
+        self._result_pub.publish(String(data=codec.encode_result(result,
+                                                                 n_tasks=world.n_tasks)))
+        self._route_pub.publish(self._path(route))
+        self._done = [*self._done[-DONE_MEMORY + 1:], world_msg.world_id]
+        self.get_logger().info(
+            f"world {world_msg.world_id}: {len(route)} task(s), cost {result.cost:.3f}, "
+            f"iterations {outcome.iterations}, rounds {outcome.rounds}, "
+            f"{'converged' if outcome.converged else 'NOT converged: ' + str(outcome.reason)}")
+
+    def _path(self, route: Sequence[int]) -> Path:
+        """The route as poses at the task positions, in visiting order."""
+        assert self._world is not None
+        tasks = self._world.world.tasks
+        path = Path()
+        path.header.frame_id = topics.FRAME_ID
+        path.header.stamp = self.get_clock().now().to_msg()
+        for task in route:
+            pose = PoseStamped()
+            pose.header = path.header
+            pose.pose.position.x, pose.pose.position.y = (float(v) for v in tasks[task])
+            pose.pose.orientation.w = 1.0
+            path.poses.append(pose)
+        return path
+
+    def _reject(self, kind: str, exc: CodecError) -> None:
+        self.get_logger().warning(f"dropped a {kind} message ({exc})",
+                                  throttle_duration_sec=LOG_THROTTLE)
+
+    def _reset_counters(self) -> None:
+        self._sent = self._sent_bytes = self._received = 0
+        self._dropped: Counter[str] = Counter()
+        self._started = math.nan
+
+    def _drop_counts(self) -> dict[str, int]:
+        """Messages dropped in the current world, per reason (codec and transport)."""
+        out = Counter(self._dropped)
+        if self._sync is not None:
+            out.update(self._sync.counters.dropped)
+        return dict(out)
+
+
+def make_robots(**node_kwargs) -> list[RobotNode]:
+    """The robots of this process: one per ``robot_ids`` entry, else one for ``robot_id``.
+
+    ``node_kwargs`` go to every node (e.g. ``context=`` for tests with private contexts).
+    """
+    first = RobotNode(**node_kwargs)
+    ids = first.params.robot_ids
+    if not ids:
+        return [first]
+    first.destroy_node()
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"robot_ids {ids} repeats an id")
+    return [RobotNode(robot_id, **node_kwargs) for robot_id in ids]
+
+
+def make_executor(**kwargs) -> Executor:
+    """The events executor (see the module docstring), else the single-threaded one."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return SingleThreadedExecutor(**kwargs)
+    return EventsExecutor(**kwargs)
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    nodes = make_robots()
+    executor = make_executor()
+    for node in nodes:
+        executor.add_node(node)
+    try:
+        # spin_once in a loop: the events executor's spin() dispatches nothing in rclpy 7.1.6
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.5)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    for node in nodes:
+        node.destroy_node()
+    rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

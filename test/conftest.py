@@ -1,0 +1,49 @@
+"""Shared test fixtures.
+
+DDS must never leave this machine, also when ``pytest`` is started from a plain shell: before
+any test module is imported, the whole session moves into a private network namespace with
+only loopback (or, without the privilege, pins ROS discovery to loopback); every process a
+test starts inherits that. Tests that talk DDS lease their own ``ROS_DOMAIN_ID`` so
+concurrent sessions on one machine never hear each other.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from typing import Iterator
+
+import pytest
+
+from gaca_ros.ros.fleet import DomainLease, isolate_current_thread
+
+_ISOLATION: str | None = None
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    global _ISOLATION
+    _ISOLATION = isolate_current_thread()
+    os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="gaca-test-roslog-"))
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    return f"DDS isolation: {_ISOLATION}"
+
+
+@pytest.fixture(scope="session")
+def ros_domain_id() -> Iterator[int]:
+    """A ROS domain id no other session on this machine uses while this one runs."""
+    with DomainLease() as lease:
+        yield lease.domain_id
+
+
+@pytest.fixture
+def ros_context(ros_domain_id: int) -> Iterator[object]:
+    """A private, initialised rclpy context on the session's domain; shut down after."""
+    rclpy = pytest.importorskip("rclpy")
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain_id)
+    try:
+        yield context
+    finally:
+        rclpy.try_shutdown(context=context)

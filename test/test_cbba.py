@@ -1,0 +1,475 @@
+"""CBBA baseline: consensus table, bundle release, scores, convergence, defensive input."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from gaca_ros.core.cbba import (
+    Action,
+    CbbaAgent,
+    discounted_log_gains,
+    insertion_geometry,
+    minsum_scores,
+    outbids,
+    outbids_many,
+    table_action,
+)
+from gaca_ros.core.generate import random_world
+from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, readonly
+from gaca_ros.core.metrics import allocation_problems
+from gaca_ros.core.simulator import simulate
+from gaca_ros.core.topology import adjacency_from_edges
+from gaca_ros.core.world import make_world
+
+N = UNASSIGNED
+UPDATE, RESET, LEAVE = Action.UPDATE, Action.RESET, Action.LEAVE
+
+# -- consensus table (Choi et al. 2009, Table 1) -------------------------------------------
+# Receiver i = 0, sender k = 1, third parties m = 2 and n = 3.
+I, K, M, NN = 0, 1, 2, 3
+
+
+def act(z_kj: int, y_kj: float, z_ij: int, y_ij: float, *, fresher: tuple[int, ...] = (),
+        staler: tuple[int, ...] = (), i: int = I, k: int = K) -> Action:
+    """Table action where the sender's news of ``fresher`` agents is newer, ``staler`` older."""
+    s_i = [5.0] * 5
+    s_k = [6.0 if a in fresher else 4.0 if a in staler else 5.0 for a in range(5)]
+    return table_action(i, k, z_kj, y_kj, z_ij, y_ij, s_k, s_i)
+
+
+@pytest.mark.parametrize("case, expected", [
+    # rows 1-4: the sender thinks it holds the task
+    (dict(z_kj=K, y_kj=2.0, z_ij=I, y_ij=1.0), UPDATE),
+    (dict(z_kj=K, y_kj=1.0, z_ij=I, y_ij=2.0), LEAVE),
+    (dict(z_kj=K, y_kj=1.0, z_ij=I, y_ij=1.0), LEAVE),  # tie: receiver 0 < sender 1
+    (dict(z_kj=0, y_kj=1.0, z_ij=1, y_ij=1.0, i=1, k=0), UPDATE),  # tie: sender 0 < 1
+    (dict(z_kj=K, y_kj=-5.0, z_ij=K, y_ij=3.0), UPDATE),
+    (dict(z_kj=K, y_kj=1.0, z_ij=M, y_ij=2.0, fresher=(M,)), UPDATE),
+    (dict(z_kj=K, y_kj=3.0, z_ij=M, y_ij=2.0), UPDATE),
+    (dict(z_kj=K, y_kj=2.0, z_ij=M, y_ij=2.0), UPDATE),  # tie: sender 1 < m 2
+    (dict(z_kj=K, y_kj=1.0, z_ij=M, y_ij=2.0, staler=(M,)), LEAVE),
+    (dict(z_kj=K, y_kj=-9.0, z_ij=N, y_ij=0.0), UPDATE),
+    # rows 5-8: the sender thinks the receiver holds it
+    (dict(z_kj=I, y_kj=9.0, z_ij=I, y_ij=1.0), LEAVE),
+    (dict(z_kj=I, y_kj=1.0, z_ij=K, y_ij=1.0), RESET),
+    (dict(z_kj=I, y_kj=1.0, z_ij=M, y_ij=1.0, fresher=(M,)), RESET),
+    (dict(z_kj=I, y_kj=1.0, z_ij=M, y_ij=1.0), LEAVE),
+    (dict(z_kj=I, y_kj=1.0, z_ij=N, y_ij=0.0), LEAVE),
+    # rows 9-13: the sender thinks a third party m holds it
+    (dict(z_kj=M, y_kj=2.0, z_ij=I, y_ij=1.0, fresher=(M,)), UPDATE),
+    (dict(z_kj=M, y_kj=1.0, z_ij=I, y_ij=2.0, fresher=(M,)), LEAVE),
+    (dict(z_kj=M, y_kj=2.0, z_ij=I, y_ij=1.0), LEAVE),  # higher bid but not fresher
+    (dict(z_kj=M, y_kj=1.0, z_ij=K, y_ij=1.0, fresher=(M,)), UPDATE),
+    (dict(z_kj=M, y_kj=1.0, z_ij=K, y_ij=1.0), RESET),
+    (dict(z_kj=M, y_kj=3.0, z_ij=M, y_ij=1.0, fresher=(M,)), UPDATE),
+    (dict(z_kj=M, y_kj=3.0, z_ij=M, y_ij=1.0), LEAVE),
+    (dict(z_kj=M, y_kj=0.5, z_ij=NN, y_ij=2.0, fresher=(M, NN)), UPDATE),
+    (dict(z_kj=M, y_kj=3.0, z_ij=NN, y_ij=2.0, fresher=(M,)), UPDATE),
+    (dict(z_kj=M, y_kj=2.0, z_ij=NN, y_ij=2.0, fresher=(M,)), UPDATE),  # tie: m 2 < n 3
+    (dict(z_kj=M, y_kj=1.0, z_ij=NN, y_ij=2.0, fresher=(M,)), LEAVE),
+    (dict(z_kj=M, y_kj=3.0, z_ij=NN, y_ij=2.0, fresher=(NN,), staler=(M,)), RESET),
+    (dict(z_kj=M, y_kj=3.0, z_ij=NN, y_ij=2.0, fresher=(NN,)), LEAVE),  # s_km == s_im
+    (dict(z_kj=M, y_kj=3.0, z_ij=NN, y_ij=2.0), LEAVE),
+    (dict(z_kj=M, y_kj=1.0, z_ij=N, y_ij=0.0, fresher=(M,)), UPDATE),
+    (dict(z_kj=M, y_kj=1.0, z_ij=N, y_ij=0.0), LEAVE),
+    # rows 14-17: the sender thinks nobody holds it
+    (dict(z_kj=N, y_kj=0.0, z_ij=I, y_ij=1.0), LEAVE),
+    (dict(z_kj=N, y_kj=0.0, z_ij=K, y_ij=1.0), UPDATE),
+    (dict(z_kj=N, y_kj=0.0, z_ij=M, y_ij=1.0, fresher=(M,)), UPDATE),
+    (dict(z_kj=N, y_kj=0.0, z_ij=M, y_ij=1.0), LEAVE),
+    (dict(z_kj=N, y_kj=0.0, z_ij=N, y_ij=0.0), LEAVE),
+])
+def test_table_rules(case: dict, expected: Action) -> None:
+    assert act(**case) is expected
+
+
+def test_outbids_orders_bids_then_lower_index_and_beats_nobody() -> None:
+    assert outbids(2.0, 5, 1.0, 0)
+    assert outbids(1.0, 0, 1.0, 5) and not outbids(1.0, 5, 1.0, 0)
+    assert outbids(-1e9, 3, 0.0, N)  # negative min-sum scores still beat "nobody"
+    assert not outbids(0.0, N, -1.0, 3)
+
+
+def test_vectorised_outbids_matches_scalar() -> None:
+    held_y = np.array([1.0, 1.0, 1.0, 0.0, 2.0])
+    held_z = np.array([0, 3, 5, N, 1])
+    for bid in (0.5, 1.0, 2.0):
+        expected = [outbids(bid, 3, yy, zz) for yy, zz in zip(held_y, held_z)]
+        assert outbids_many(bid, 3, held_y, held_z).tolist() == expected
+
+
+# -- helpers --------------------------------------------------------------------------------
+
+
+def state(sender: int, z: list[int], y: list[float], s: list[float], step: int = 1,
+          algorithm: str = "cbba") -> AgentState:
+    return AgentState(algorithm=algorithm, sender=sender, step=step, z=readonly(z, np.int64),
+                      y=readonly(y, np.float64), s=readonly(s, np.float64))
+
+
+def line_world() -> tuple:
+    """Agent 0 at the origin with tasks 0..3 at x = 1..4; agents 1, 2 far away."""
+    world = make_world([[0, 0], [100, 100], [-100, 100]], [[1, 0], [2, 0], [3, 0], [4, 0]])
+    return world, adjacency_from_edges(3, None)
+
+
+# -- agent-level consensus and bundle release -----------------------------------------------
+
+
+def test_bundle_is_greedy_with_capped_bids() -> None:
+    world, adj = line_world()
+    agent = CbbaAgent(world, 0, adjacency=adj)
+    agent.local_step()
+    assert agent.bundle() == [0, 1, 2, 3] and agent.route() == [0, 1, 2, 3]
+    out = agent.outgoing_state()
+    # Each task costs 1 more unit of path, but the first bid (-1) caps all later ones.
+    assert out.z.tolist() == [0, 0, 0, 0]
+    assert out.y.tolist() == [-1.0, -1.0, -1.0, -1.0]
+
+
+def test_diminishing_gain_cap_binds_when_marginal_score_improves() -> None:
+    # Task 0 is 10 away; task 1 sits 1 beyond it, so its marginal cost (1) beats task 0's.
+    world = make_world([[0, 0], [50, 50]], [[10, 0], [11, 0]])
+    agent = CbbaAgent(world, 0, adjacency=adjacency_from_edges(2, None))
+    agent.local_step()
+    assert agent.bundle() == [0, 1]
+    assert agent.outgoing_state().y.tolist() == [-10.0, -10.0]  # not -1: capped by -10
+
+
+def test_bids_never_increase_along_bundles_on_random_worlds() -> None:
+    for k in range(5):
+        world = random_world(6, 18, seed=3, index=k)
+        agents = [CbbaAgent(world, i) for i in range(world.n_agents)]
+        for _ in range(3):
+            for a in agents:
+                a.local_step()
+            states = [a.outgoing_state() for a in agents]
+            for a in agents:
+                a.incoming_states(states)
+                bids = a.outgoing_state().y[a.bundle()]
+                assert np.all(np.diff(bids) <= 0.0)
+
+
+def test_release_cascade_resets_later_tasks_it_still_holds() -> None:
+    world, adj = line_world()
+    agent = CbbaAgent(world, 0, adjacency=adj)
+    agent.local_step()
+    # Agent 1 outbids task 1; agent 2 (fresher news, higher bid) already took task 3.
+    agent.incoming_states([
+        state(1, [N, 1, N, N], [0, 5.0, 0, 0], [0, 1, 0]),
+        state(2, [N, N, N, 2], [0, 0, 0, 7.0], [0, 0, 1]),
+    ])
+    assert agent.bundle() == [0] and agent.route() == [0]
+    out = agent.outgoing_state()
+    assert out.z.tolist() == [0, 1, N, 2]  # task 2 released, task 3 stays with agent 2
+    assert out.y.tolist() == [-1.0, 5.0, 0.0, 7.0]
+
+
+def test_reset_and_update_through_incoming_states() -> None:
+    world, adj = line_world()
+    agent = CbbaAgent(world, 0, adjacency=adj)
+    agent.local_step()
+    agent.incoming_states([state(1, [1, 1, 1, 1], [9.0] * 4, [0, 1, 0])])  # row 1: update
+    assert agent.bundle() == [] and agent.believed_owners().tolist() == [1, 1, 1, 1]
+    # Row 15: the sender, the believed owner, now says nobody holds task 0.
+    agent.local_step()
+    agent.incoming_states([state(1, [N, 1, 1, 1], [0, 9.0, 9.0, 9.0], [0, 2, 0], step=2)])
+    assert agent.believed_owners().tolist() == [N, 1, 1, 1]
+
+
+@pytest.mark.parametrize("s_k2, owner", [(0.0, N), (1.0, 2)])
+def test_third_party_row_uses_timestamps_through_incoming_states(s_k2: float,
+                                                                 owner: int) -> None:
+    """Row m/k: the sender relays that m holds the task; only fresh news is believed."""
+    world, adj = line_world()
+    agent = CbbaAgent(world, 0, adjacency=adj)
+    agent.local_step()
+    agent.incoming_states([state(1, [1, 1, 1, 1], [9.0] * 4, [0, 1, 0])])
+    agent.local_step()
+    agent.incoming_states([state(1, [2, 1, 1, 1], [9.5, 9, 9, 9], [0, 2, s_k2], step=2)])
+    assert agent.believed_owners()[0] == owner
+
+
+def test_consensus_ignores_arrival_order_and_duplicates() -> None:
+    world = random_world(5, 14, seed=2, index=1)
+    agents = [CbbaAgent(world, i) for i in range(5)]
+    for a in agents:
+        a.local_step()
+    states = [a.outgoing_state() for a in agents]
+    forward, backward = CbbaAgent(world, 0), CbbaAgent(world, 0)
+    for twin in (forward, backward):
+        twin.local_step()
+    forward.incoming_states(states[1:])
+    backward.incoming_states(list(reversed(states[1:])) + states[1:3])
+    assert forward.outgoing_state().z.tolist() == backward.outgoing_state().z.tolist()
+    assert forward.route() == backward.route()
+
+
+# -- defensive input ------------------------------------------------------------------------
+
+
+def test_states_from_non_neighbours_self_and_other_algorithms_are_ignored() -> None:
+    world, _ = line_world()
+    line = adjacency_from_edges(3, [(0, 1), (1, 2)])
+    agent = CbbaAgent(world, 0, adjacency=line)
+    agent.local_step()
+    before = agent.outgoing_state()
+    grab = [2, 2, 2, 2], [9.0] * 4, [0, 0, 1]
+    agent.incoming_states([state(2, *grab), state(0, *grab), state(1, *grab, algorithm="gaca")])
+    after = agent.outgoing_state()
+    assert after.z.tolist() == before.z.tolist() and after.y.tolist() == before.y.tolist()
+    assert after.s.tolist() == before.s.tolist()
+    assert agent.bundle() == [0, 1, 2, 3]
+
+
+def test_malformed_neighbour_states_raise() -> None:
+    world, adj = line_world()
+    agent = CbbaAgent(world, 0, adjacency=adj)
+    agent.local_step()
+    with pytest.raises(ValueError, match="shape"):
+        agent.incoming_states([state(1, [N, N], [0, 0], [0, 1, 0])])
+    with pytest.raises(ValueError, match="winner"):
+        agent.incoming_states([state(1, [7, N, N, N], [0] * 4, [0, 1, 0])])
+    with pytest.raises(ValueError, match="non-finite"):
+        agent.incoming_states([state(1, [1, N, N, N], [math.inf, 0, 0, 0], [0, 1, 0])])
+
+
+def test_received_states_are_not_mutated() -> None:
+    world = random_world(4, 12, seed=5, index=0)
+    agents = [CbbaAgent(world, i) for i in range(4)]
+    for a in agents:
+        a.local_step()
+    states = [a.outgoing_state() for a in agents]
+    copies = [(s.z.copy(), s.y.copy(), s.s.copy()) for s in states]
+    for a in agents:
+        a.incoming_states(states)
+    for st, (z, y, s) in zip(states, copies):
+        assert np.array_equal(st.z, z) and np.array_equal(st.y, y) and np.array_equal(st.s, s)
+
+
+def test_outgoing_state_is_readonly_finite_and_stamped_with_the_round() -> None:
+    world = random_world(3, 9, seed=1, index=0)
+    agents = [CbbaAgent(world, i, score="discounted") for i in range(3)]
+    for rnd in (1, 2):
+        for a in agents:
+            a.local_step()
+        states = [a.outgoing_state() for a in agents]
+        for a in agents:
+            a.incoming_states(states)
+    out = agents[0].outgoing_state()
+    assert isinstance(agents[0], Allocator)
+    assert out.algorithm == "cbba" and out.sender == 0 and out.step == 2
+    assert out.z.dtype == np.int64 and out.y.dtype == np.float64 and out.s.dtype == np.float64
+    assert not (out.z.flags.writeable or out.y.flags.writeable or out.s.flags.writeable)
+    assert np.all(np.isfinite(out.y))
+    assert out.s.tolist() == [2.0, 2.0, 2.0]  # round indices, not wall-clock time
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(score="greedy"), "unknown CBBA score"),
+    (dict(max_bundle=0), "max_bundle"),
+    (dict(max_bundle=2.5), "max_bundle"),
+    (dict(max_bundle="3"), "max_bundle"),
+    (dict(lam=0.9), "only apply"),
+    (dict(score="discounted", lam=1.0), "lam"),
+    (dict(score="discounted", speed=0.0), "speed"),
+    (dict(score="discounted", task_value=math.nan), "task_value"),
+    (dict(adjacency=adjacency_from_edges(2, None)), "adjacency"),
+])
+def test_bad_options_raise_clear_errors(options: dict, message: str) -> None:
+    world, _ = line_world()
+    with pytest.raises(ValueError, match=message):
+        CbbaAgent(world, 0, **options)
+
+
+def test_bad_agent_id_raises() -> None:
+    world, _ = line_world()
+    with pytest.raises(ValueError, match="agent_id"):
+        CbbaAgent(world, 3)
+
+
+# -- scores ---------------------------------------------------------------------------------
+
+
+def test_minsum_score_hand_computed() -> None:
+    # Start (0,0), path [A=(3,0)]; B=(3,4): before A costs 5+4-3=6, after A costs 4.
+    world = make_world([[0, 0]], [[3, 0], [3, 4]])
+    scores, positions = minsum_scores(world.agent_dist[0], world.task_dist, [0])
+    assert scores[1] == pytest.approx(-4.0) and positions[1] == 1
+
+
+def test_discounted_score_hand_computed() -> None:
+    # lam = 0.5 per unit time, speed 1, value 1; start (0,0), path [A=(1,0)].
+    world = make_world([[0, 0]], [[1, 0], [2, 0], [0.5, 0]])
+    gains, positions = discounted_log_gains(world.agent_dist[0], world.task_dist, [0],
+                                            lam=0.5, speed=1.0, task_value=1.0)
+    # B=(2,0): appending earns 0.5**2; in front it would delay A by 2 and lose.
+    assert gains[1] == pytest.approx(math.log(0.25)) and positions[1] == 1
+    # C=(0.5,0) in front of A costs no detour: gain 0.5**0.5, A keeps its reward.
+    assert gains[2] == pytest.approx(math.log(math.sqrt(0.5))) and positions[2] == 0
+
+
+def _linear_gain(world, path, task, pos, lam, speed, value) -> float:
+    def reward(p: list[int]) -> float:
+        legs = [world.agent_dist[0, p[0]]] + [world.task_dist[a, b] for a, b in zip(p, p[1:])]
+        return sum(value * lam ** (t / speed) for t in np.cumsum(legs)) if p else 0.0
+    return reward(path[:pos] + [task] + path[pos:]) - reward(path)
+
+
+def test_discounted_log_gain_matches_linear_gain_at_moderate_distances() -> None:
+    world = random_world(1, 9, seed=4, index=0)
+    path = [3, 0, 5, 7]
+    gains, positions = discounted_log_gains(world.agent_dist[0], world.task_dist, path,
+                                            lam=0.9, speed=2.0, task_value=100.0)
+    for task in set(range(world.n_tasks)) - set(path):
+        linear = [_linear_gain(world, path, task, n, 0.9, 2.0, 100.0)
+                  for n in range(len(path) + 1)]
+        assert int(positions[task]) == int(np.argmax(linear))
+        assert gains[task] == pytest.approx(math.log(max(linear)), rel=1e-9)
+
+
+def test_minsum_geometry_matches_brute_force() -> None:
+    world = random_world(1, 8, seed=6, index=0)
+    path = [2, 6, 1]
+    _, detour, _ = insertion_geometry(world.agent_dist[0], world.task_dist, path)
+    for task in (0, 3, 4, 5, 7):
+        for n in range(len(path) + 1):
+            longer = path[:n] + [task] + path[n:]
+            brute = world.route_cost(0, longer) - world.route_cost(0, path)
+            assert detour[n, task] == pytest.approx(brute, abs=1e-9)
+
+
+def test_discounted_score_survives_underflow_at_large_distances() -> None:
+    # lam = e^-1 per unit at speed 1 (the keep9oing setting) over thousands of units: every
+    # lam ** t is 0.0 in floating point, yet the log gains stay finite and exact.
+    world = make_world([[0, 0]], [[1000, 0], [2000, 0], [0, 3000]])
+    gains, _ = discounted_log_gains(world.agent_dist[0], world.task_dist, [0],
+                                    lam=math.exp(-1.0), speed=1.0, task_value=1.0)
+    assert math.exp(-1.0) ** 1000 == 0.0
+    assert gains[1] == pytest.approx(-2000.0)  # appended: log(lam ** 2000)
+    # Task 2 in front would delay task 0 by 5162 units and lose, so it is appended too.
+    assert gains[2] == pytest.approx(-(1000.0 + math.hypot(1000.0, 3000.0)))
+
+
+def test_discounted_allocation_is_scale_invariant_despite_underflow() -> None:
+    # Scaling the world by 1000 and the speed by 1000 leaves every arrival time unchanged;
+    # with linear-space rewards the scaled run would see only zeros and tie everywhere.
+    world = random_world(4, 12, seed=7, index=0)
+    big = make_world(world.agents * 1000, world.tasks * 1000)
+    small_run = simulate(world, "cbba", options=dict(score="discounted", lam=math.exp(-1),
+                                                     speed=1.0))
+    big_run = simulate(big, "cbba", options=dict(score="discounted", lam=math.exp(-1),
+                                                 speed=1000.0))
+    assert small_run.converged and big_run.converged
+    assert small_run.routes == big_run.routes
+
+
+# -- convergence on random worlds -----------------------------------------------------------
+
+
+@pytest.mark.parametrize("score", ["minsum", "discounted"])
+@pytest.mark.parametrize("topology", ["full", "line", "ring", "star"])
+@pytest.mark.parametrize("loss", [0.0, 0.1, 0.3])
+def test_converges_conflict_free(score: str, topology: str, loss: float) -> None:
+    for k in range(3):
+        world = random_world(6, 12 + 2 * k, seed=11, index=k)
+        result = simulate(world, "cbba", options={"score": score}, topology=topology,
+                          loss=loss, seed=k)
+        assert result.converged, result.reason
+        assert allocation_problems(world, result.routes) == []
+
+
+def test_invariants_hold_every_round() -> None:
+    """Own tasks are exactly the bundle, the path is a permutation of it, owners agree."""
+    def check(_rnd: int, agents, _states) -> None:
+        for a in agents:
+            z = a.believed_owners()
+            assert sorted(np.flatnonzero(z == a.agent_id).tolist()) == sorted(a.bundle())
+            assert sorted(a.route()) == sorted(a.bundle())
+
+    world = random_world(8, 20, seed=12, index=0)
+    assert simulate(world, "cbba", topology="ring", loss=0.2, observer=check).converged
+
+
+def test_fully_connected_agents_converge_in_the_same_round() -> None:
+    firsts: dict[int, int] = {}
+
+    def record(rnd: int, agents, _states) -> None:
+        for a in agents:
+            if a.converged():
+                firsts.setdefault(a.agent_id, rnd)
+
+    world = random_world(10, 30, seed=13, index=2)
+    result = simulate(world, "cbba", observer=record)
+    assert result.converged and set(firsts.values()) == {result.iterations}
+
+
+def test_missing_neighbours_hold_the_count_and_a_change_revokes_convergence() -> None:
+    world = make_world([[0, 0], [10, 0]], [[1, 0], [9, 0]])
+    agents = [CbbaAgent(world, i) for i in range(2)]
+    for _ in range(3):
+        for a in agents:
+            a.local_step()
+        states = [a.outgoing_state() for a in agents]
+        for a, other in zip(agents, reversed(states)):
+            a.incoming_states([other])
+    assert all(a.converged() for a in agents)
+    agents[0].local_step()
+    agents[0].incoming_states([])  # a lost message: neither resets nor counts
+    assert agents[0].converged()
+    agents[0].local_step()
+    stolen = state(1, [1, 1], [5.0, -1.0], [0, 99], step=99)
+    agents[0].incoming_states([stolen])
+    assert not agents[0].converged() and agents[0].route() == []
+
+
+def test_line_topology_needs_diameter_rounds_of_agreement() -> None:
+    world = random_world(5, 12, seed=14, index=0)
+    last_disagreement = [0]
+
+    def track(rnd: int, _agents, states) -> None:
+        if any(not np.array_equal(s.z, states[0].z) or not np.array_equal(s.y, states[0].y)
+               for s in states):
+            last_disagreement[0] = rnd
+
+    result = simulate(world, "cbba", topology="line", observer=track)
+    assert result.converged
+    # The line's diameter is 4: agreement must hold that long before everyone stops.
+    assert result.iterations - last_disagreement[0] >= 4
+
+
+def test_deterministic_and_topology_independent_without_loss() -> None:
+    world = random_world(8, 24, seed=15, index=3)
+    runs = [simulate(world, "cbba", topology=t) for t in ("full", "full", "line", "star")]
+    assert all(r.converged for r in runs)
+    assert all(r.routes == runs[0].routes for r in runs)
+
+
+def test_max_bundle_caps_every_bundle() -> None:
+    world = random_world(6, 12, seed=16, index=0)
+    result = simulate(world, "cbba", options={"max_bundle": 2})
+    assert result.converged, result.reason
+    assert all(len(r) == 2 for r in result.routes)
+    short = simulate(world, "cbba", options={"max_bundle": 1})
+    assert not short.converged and "unassigned" in short.reason
+
+
+def test_degenerate_worlds_converge() -> None:
+    alone = simulate(make_world([[0, 0]], [[1, 1], [2, 2]]), "cbba")
+    assert alone.converged and alone.routes == [[0, 1]]
+    idle = simulate(make_world([[0, 0], [5, 5]], []), "cbba", options={"score": "discounted"})
+    assert idle.converged and idle.routes == [[], []] and idle.cost == 0.0
+
+
+def test_twenty_agents_eighty_tasks_is_fast() -> None:
+    """Under a second of CPU each (process time, so a busy machine does not fail it)."""
+    world = random_world(20, 80, seed=0, index=0)
+    for score in ("minsum", "discounted"):
+        started = time.process_time()
+        result = simulate(world, "cbba", options={"score": score})
+        assert result.converged, result.reason
+        assert time.process_time() - started < 1.0

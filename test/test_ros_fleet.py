@@ -1,0 +1,264 @@
+"""Multi-process fleets: full runs against the simulator, teardown, isolation, launch wiring."""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import types
+from pathlib import Path
+
+import pytest
+import yaml
+
+from gaca_ros.core.algorithms import ALGORITHMS
+from gaca_ros.core.generate import random_world
+from gaca_ros.core.simulator import simulate
+from gaca_ros.core.world import dump_worlds
+from gaca_ros.experiment import run_settings
+from gaca_ros.records import read_records
+from gaca_ros.ros import fleet, params
+from gaca_ros.ros.fleet import (DomainLease, FleetError, fleet_nodes, launch_arguments,
+                                nodes_from_launch_arguments, run_ros_experiment)
+
+ROOT = Path(__file__).resolve().parents[1]
+HANG_GUARD = 120.0
+
+
+def fleet_pids(marker: Path) -> list[int]:
+    """Live processes whose command line names ``marker`` (a run directory)."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                cmdline = (entry / "cmdline").read_bytes()
+            except OSError:
+                continue
+            if str(marker).encode() in cmdline and int(entry.name) != os.getpid():
+                pids.append(int(entry.name))
+    return pids
+
+
+def wait_for(predicate, what: str) -> None:
+    deadline = time.monotonic() + HANG_GUARD
+    while not predicate():
+        assert time.monotonic() < deadline, f"gave up waiting for {what}"
+        time.sleep(0.1)
+
+
+# ---------------------------------------------------------------- full runs
+
+@pytest.mark.parametrize("algorithm, robots_per_process, topology, loss", [
+    *((a, 1, "full", 0.0) for a in ALGORITHMS),
+    ("cbba", 2, "ring", 0.2),
+])
+def test_fleet_allocates_exactly_like_the_simulator(tmp_path, algorithm, robots_per_process,
+                                                    topology, loss):
+    worlds = [random_world(4, 8, seed=s, name=f"fleet-{s}") for s in range(3)]
+    settings = run_settings(topology=topology, loss=loss, seed=3)
+    label = "cbba-minsum" if algorithm == "cbba" else algorithm
+    out = tmp_path / "records.jsonl"
+    summary = run_ros_experiment(worlds, [label, "milp"], out, settings=settings,
+                                 robots_per_process=robots_per_process, timeout=HANG_GUARD)
+    assert summary.ok and summary.isolation in ("inherited", "netns")
+    assert set(summary.peak_rss_mb) == {"oracle", "coordinator"} | {
+        s.label for s in fleet_nodes(robots=4, robots_per_process=robots_per_process)
+        if s.executable == "robot"}
+    records = {(r.world, r.algorithm): r for r in read_records(out)}
+    for world in worlds:
+        sim = simulate(world, algorithm, topology=topology, loss=loss, seed=3)
+        ros = records[(world.name, label)]
+        assert (ros.routes, ros.iterations, ros.converged) == \
+            (sim.routes, sim.iterations, sim.converged)
+        assert ros.cost == pytest.approx(sim.cost, abs=1e-9)
+        assert (ros.transport, ros.topology, ros.loss) == ("ros", topology, loss)
+        assert records[(world.name, "milp")].proven
+        assert ros.extra["ros"]["messages"] > 0
+    assert out.with_suffix(".oracle.jsonl").exists()
+    assert not fleet_pids(Path("gaca-fleet-"))  # the default run directory's processes
+    if robots_per_process == 1 and algorithm == ALGORITHMS[0]:
+        again = run_ros_experiment(worlds, [label, "milp"], out, settings=settings,
+                                   timeout=HANG_GUARD)  # resume: nothing left to run
+        assert again.ok and again.coordinator["jobs"] == 0
+        assert len(read_records(out)) == len(records)
+
+
+def test_injected_loss_is_recovered_by_resends(tmp_path):
+    worlds = [random_world(4, 8, seed=7, name="lossy")]
+    out = tmp_path / "r.jsonl"
+    summary = run_ros_experiment(worlds, ["gaca"], out, inject_loss=0.3, robots_per_process=4,
+                                 timeout=HANG_GUARD)
+    record, = read_records(out)
+    sim = simulate(worlds[0], "gaca")
+    assert summary.ok and (record.routes, record.iterations) == (sim.routes, sim.iterations)
+    assert record.extra["ros"]["dropped"]["injected"] > 0
+    assert record.extra["ros"]["resends"] > 0
+
+
+# ---------------------------------------------------------------- teardown
+
+def start_hanging_fleet(tmp_path: Path) -> tuple[subprocess.Popen, Path]:
+    """A fleet whose only world needs a robot that is never started: it waits until told."""
+    (tmp_path / "w.json").write_text(dump_worlds([random_world(3, 5, seed=1, name="hang")]))
+    run_dir = tmp_path / "run"
+    script = textwrap.dedent(f"""
+        from gaca_ros.ros.fleet import run_ros_experiment
+        run_ros_experiment({str(tmp_path / 'w.json')!r}, ["cbba-minsum"],
+                           {str(tmp_path / 'r.jsonl')!r}, robots=2, world_timeout=600.0,
+                           run_dir={str(run_dir)!r})
+    """)
+    proc = subprocess.Popen([sys.executable, "-c", script], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    wait_for(lambda: (run_dir / "coordinator.log").exists()
+             and "job(s)" in (run_dir / "coordinator.log").read_text()
+             and len(fleet_pids(run_dir)) >= 4, "the fleet to start")  # + this script
+    return proc, run_dir
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupting_the_fleet_leaves_no_process_behind(tmp_path, sig):
+    proc, run_dir = start_hanging_fleet(tmp_path)
+    children = fleet_pids(run_dir)
+    proc.send_signal(sig)
+    output, _ = proc.communicate(timeout=HANG_GUARD)
+    assert proc.returncode != 0
+    assert b"KeyboardInterrupt" in output
+    assert not fleet_pids(run_dir), output.decode()
+    for pid in children:
+        assert not Path(f"/proc/{pid}").exists()
+
+
+def test_a_robot_process_dying_fails_the_run_and_stops_the_rest(tmp_path):
+    proc, run_dir = start_hanging_fleet(tmp_path)
+    victim = next(pid for pid in fleet_pids(run_dir)
+                  if b"robot_1.params" in Path(f"/proc/{pid}/cmdline").read_bytes())
+    os.kill(victim, signal.SIGKILL)
+    output, _ = proc.communicate(timeout=HANG_GUARD)
+    assert proc.returncode != 0
+    assert b"FleetError" in output and b"robot_1 exited" in output
+    assert not fleet_pids(run_dir)
+
+
+# ------------------------------------------------------------ pure helpers
+
+def test_fleet_nodes_group_robots_and_wait_for_every_subscriber():
+    specs = fleet_nodes(robots=5, robots_per_process=2, oracle={"time_limit": 5},
+                        coordinator={"algorithms": "cbba"}, robot={"round_timeout": 1})
+    assert [s.label for s in specs] == ["oracle", "robots_0-1", "robots_2-3", "robot_4",
+                                        "coordinator"]
+    assert [s.parameters["robot_ids"] for s in specs if s.executable == "robot"] == \
+        [[0, 1], [2, 3], [4]]
+    robot = specs[1].parameters
+    assert robot["round_timeout"] == 1.0 and isinstance(robot["round_timeout"], float)
+    assert robot["fleet_size"] == 5
+    assert specs[0].parameters["time_limit"] == 5.0
+    coordinator = specs[-1].parameters
+    assert (coordinator["expected_nodes"], coordinator["use_oracle"]) == (6, True)
+    assert fleet_nodes(robots=1)[-1].parameters["expected_nodes"] == 1
+    with pytest.raises(ValueError, match="unknown parameter"):
+        fleet_nodes(robots=1, robot={"no_such": 1})
+    with pytest.raises(ValueError, match="expected bool"):
+        fleet_nodes(robots=1, coordinator={"use_oracle": 1})
+
+
+def test_parameter_files_are_what_ros_reads(tmp_path):
+    spec = fleet_nodes(robots=3, robots_per_process=3)[0]
+    path = fleet.write_params_file(spec, tmp_path / "p.yaml")
+    data = yaml.safe_load(path.read_text())
+    assert data == {"/**": {"ros__parameters": dict(spec.parameters)}}
+
+
+def test_launch_arguments_build_the_same_fleet():
+    args = {a.name: a.default for a in launch_arguments()}
+    assert args["algorithms"] == params.defaults(params.COORDINATOR)["algorithms"]
+    specs = nodes_from_launch_arguments({**args, "robots": "3", "robots_per_process": "3",
+                                         "oracle": "false", "sizes": "20",
+                                         "round_timeout": "1.5"})
+    assert [s.executable for s in specs] == ["robot", "coordinator"]
+    assert specs[0].parameters["robot_ids"] == [0, 1, 2]
+    assert specs[0].parameters["round_timeout"] == 1.5
+    assert specs[1].parameters["sizes"] == [20] and not specs[1].parameters["use_oracle"]
+    with pytest.raises(ValueError, match="launch argument oracle"):
+        nodes_from_launch_arguments({"oracle": "maybe"})
+
+
+def test_launch_file_declares_its_arguments_and_starts_the_fleet(monkeypatch):
+    """The launch file against stand-ins for ``launch``/``launch_ros`` (not installable here):
+    every argument is declared and the nodes are the ones fleet.py describes."""
+    made: dict[str, list] = {}
+
+    def recorder(kind):
+        class Action:
+            def __init__(self, *args, **kwargs):
+                self.args, self.kwargs = args, kwargs
+                made.setdefault(kind, []).append(self)
+        return Action
+
+    class LaunchConfiguration:
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context[self.name]
+
+    modules = {
+        "launch": {"LaunchDescription": recorder("LaunchDescription")},
+        "launch.actions": {n: recorder(n) for n in ("DeclareLaunchArgument", "EmitEvent",
+                                                    "OpaqueFunction", "RegisterEventHandler")},
+        "launch.event_handlers": {"OnProcessExit": recorder("OnProcessExit")},
+        "launch.events": {"Shutdown": recorder("Shutdown")},
+        "launch.substitutions": {"LaunchConfiguration": LaunchConfiguration},
+        "launch_ros.actions": {"Node": recorder("Node")},
+    }
+    for name, attrs in modules.items():
+        module = types.ModuleType(name)
+        module.__dict__.update(attrs)
+        monkeypatch.setitem(sys.modules, name, module)
+    monkeypatch.setitem(sys.modules, "launch_ros", types.ModuleType("launch_ros"))
+    spec = importlib.util.spec_from_file_location("fleet_launch",
+                                                  ROOT / "launch" / "fleet.launch.py")
+    launch_file = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(launch_file)
+    launch_file.generate_launch_description()
+    declared = {a.args[0]: a.kwargs["default_value"] for a in made["DeclareLaunchArgument"]}
+    assert declared == {a.name: a.default for a in launch_arguments()}
+    opaque, = made["OpaqueFunction"]
+    opaque.kwargs["function"]({**declared, "robots": "2"})
+    nodes = made["Node"]
+    assert [(n.kwargs["package"], n.kwargs["executable"]) for n in nodes] == \
+        [("gaca_ros", "oracle"), ("gaca_ros", "robot"), ("gaca_ros", "robot"),
+         ("gaca_ros", "coordinator")]
+    assert nodes[1].kwargs["parameters"][0]["robot_ids"] == [0]
+    handler, = made["OnProcessExit"]
+    assert handler.kwargs["target_action"] is nodes[-1]
+
+
+def test_domain_leases_are_exclusive():
+    with DomainLease() as a, DomainLease() as b:
+        assert a.domain_id != b.domain_id
+        assert a.domain_id in fleet.DOMAIN_RANGE and b.domain_id in fleet.DOMAIN_RANGE
+
+
+def test_dds_environment_pins_discovery_to_loopback():
+    env = fleet.dds_env(42, base={"PATH": "/bin"})
+    assert env["ROS_DOMAIN_ID"] == "42"
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert env["ROS_STATIC_PEERS"] == ""
+    assert str(ROOT) in env["PYTHONPATH"].split(os.pathsep)
+
+
+def test_this_session_is_isolated():
+    assert fleet.only_loopback() or \
+        os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") == "LOCALHOST"
+
+
+def test_fleet_refuses_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="no worlds"):
+        run_ros_experiment([], ["gaca"], tmp_path / "r.jsonl")
+    with pytest.raises(FleetError, match="coordinator exited with code 2"):
+        run_ros_experiment([random_world(2, 2, seed=0)], ["nonsense"], tmp_path / "r.jsonl",
+                           timeout=HANG_GUARD)

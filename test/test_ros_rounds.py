@@ -1,0 +1,190 @@
+"""The round synchroniser against the in-process simulator, over an adversarial fake bus.
+
+No rclpy here: a bus delivers each published state to every robot in random order, may drop
+copies, and advances a fake clock, so reordering, loss, resends, timeouts and dead peers are
+all exercised deterministically.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass, field
+
+import pytest
+
+from gaca_ros.codec import StateMessage, WorldMessage
+from gaca_ros.core.algorithms import ALGORITHMS
+from gaca_ros.core.generate import random_world
+from gaca_ros.core.simulator import simulate
+from gaca_ros.core.world import World, make_world
+from gaca_ros.ros.rounds import Outcome, RoundSync, RoundTiming, start_world
+
+TIMING = RoundTiming(round_timeout=3.0, dropout_timeout=6.0, resend_period=0.2)
+
+
+@dataclass
+class Bus:
+    """Robots sharing one topic. ``drop``: chance each delivery of a copy is lost;
+    ``dead``: robots that never run; ``delay``: (sender, round) -> seconds held back."""
+
+    world: WorldMessage
+    seed: int = 0
+    drop: float = 0.0
+    dead: frozenset[int] = frozenset()
+    delay: dict[tuple[int, int], float] = field(default_factory=dict)
+    now: float = 0.0
+
+    def run(self, max_steps: int = 500_000) -> list[RoundSync | Outcome]:
+        rng = random.Random(self.seed)
+        n = self.world.world.n_agents
+        robots = [None if i in self.dead else start_world(self.world, i, now=0.0,
+                                                           timing=TIMING) for i in range(n)]
+        live = [r for r in robots if isinstance(r, RoundSync)]
+        if len(live) < len(robots) - len(self.dead):
+            return robots  # start_world refused the world
+        queue: list[tuple[float, StateMessage]] = []
+
+        def post(messages: list[StateMessage]) -> None:
+            for m in messages:
+                queue.append((self.now + self.delay.get((m.sender, m.round), 0.0), m))
+
+        for robot in live:
+            post(robot.start(self.now))
+        for _ in range(max_steps):
+            if all(r.finished for r in live):
+                return robots
+            due = [k for k, (at, _) in enumerate(queue) if at <= self.now]
+            if due and rng.random() < 0.9:
+                _, msg = queue.pop(rng.choice(due))
+                for robot in live:
+                    if rng.random() >= self.drop:
+                        post(robot.offer(msg, self.now))
+            else:
+                self.now += 0.05
+                for robot in live:
+                    post(robot.tick(self.now))
+        raise AssertionError("the bus did not finish")
+
+
+def outcomes(robots) -> list[Outcome]:
+    return [r.outcome if isinstance(r, RoundSync) else r for r in robots if r is not None]
+
+
+def assert_matches_simulator(world: World, algorithm: str, outs: list[Outcome], **run):
+    sim = simulate(world, algorithm, **run)
+    assert [list(o.route) for o in outs] == sim.routes
+    assert {o.iterations for o in outs} == {sim.iterations}
+    assert all(o.converged for o in outs) == sim.converged
+    if sim.converged:
+        assert len({o.owners for o in outs}) == 1
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+@pytest.mark.parametrize("topology", ["full", "line", "ring", "star"])
+def test_rounds_reproduce_the_simulator_whatever_the_delivery_order(algorithm, topology):
+    for index in range(2):
+        world = random_world(5, 10, seed=index)
+        msg = WorldMessage("w", world, algorithm, topology=topology)
+        for drop in (0.0, 0.25):  # lost copies are resent: same allocation, later
+            outs = outcomes(Bus(msg, seed=index, drop=drop).run())
+            assert_matches_simulator(world, algorithm, outs, topology=topology)
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_simulated_loss_drops_exactly_the_simulators_messages(algorithm):
+    world = random_world(6, 12, seed=4)
+    for topology in ("full", "ring"):
+        msg = WorldMessage("w", world, algorithm, topology=topology, loss=0.3, seed=11)
+        outs = outcomes(Bus(msg, seed=1, drop=0.1).run())
+        assert_matches_simulator(world, algorithm, outs, topology=topology, loss=0.3, seed=11)
+
+
+def test_rounds_run_d_extra_rounds_to_agree_on_the_stopping_round():
+    world = random_world(5, 10, seed=0)
+    for topology, extra in (("full", 1), ("line", 4)):
+        robots = Bus(WorldMessage("w", world, "cbba", topology=topology)).run()
+        for robot in robots:
+            assert robot.outcome.rounds == robot.outcome.iterations + extra
+
+
+def test_round_cap_ends_like_the_simulator():
+    world = random_world(5, 10, seed=2)
+    outs = outcomes(Bus(WorldMessage("w", world, "cbba", max_rounds=1)).run())
+    assert_matches_simulator(world, "cbba", outs, max_rounds=1)
+    assert outs[0].reason == "no convergence within 1 rounds"
+
+
+def test_disconnected_graph_is_refused_like_the_simulator():
+    world = make_world([[0, 0], [100, 0], [0, 100]], [[1, 1]], comm=[(0, 1)])
+    outs = outcomes(Bus(WorldMessage("w", world, "cbba")).run())
+    sim = simulate(world, "cbba")
+    assert {o.reason for o in outs} == {sim.reason} and not any(o.converged for o in outs)
+    assert {o.iterations for o in outs} == {sim.iterations}
+
+
+@pytest.mark.parametrize("tasks", [0, 3])
+def test_single_agent_and_empty_worlds(tasks):
+    for agents in (1, 3):
+        world = random_world(agents, tasks, seed=1)
+        outs = outcomes(Bus(WorldMessage("w", world, "cbba")).run())
+        assert_matches_simulator(world, "cbba", outs)
+
+
+def test_dead_neighbour_is_reported_lost_and_the_rest_finish():
+    world = random_world(4, 8, seed=3)
+    robots = Bus(WorldMessage("w", world, "cbba", max_rounds=12), dead=frozenset({3})).run()
+    for robot in robots[:3]:
+        assert robot.finished
+        assert robot.counters.lost_peers == {3}
+        assert robot.counters.timeouts >= 1  # the first round waited for it
+    assert {r.outcome.iterations for r in robots[:3]} == {12}  # CBBA needs every neighbour
+
+
+def test_a_late_round_times_out_once_and_the_run_still_finishes():
+    world = random_world(4, 8, seed=5)
+    slow = {(2, 2): TIMING.round_timeout + 1.0}  # robot 2's round-2 state arrives late
+    robots = Bus(WorldMessage("w", world, "gaca"), delay=slow).run()
+    assert all(r.finished for r in robots)
+    assert sum(r.counters.timeouts for r in robots) >= 1
+    assert sum(r.counters.dropped["stale"] for r in robots) >= 1  # the late copy
+
+
+def test_duplicates_stale_states_and_strangers_are_counted_not_used():
+    world = random_world(3, 6, seed=1)
+    msg = WorldMessage("w", world, "cbba", topology="line")  # 0 - 1 - 2
+    sync = start_world(msg, 0, now=0.0, timing=TIMING)
+    peer = start_world(msg, 1, now=0.0, timing=TIMING)
+    stranger = start_world(msg, 2, now=0.0, timing=TIMING)
+    mine = sync.start(0.0)
+    theirs = peer.start(0.0)
+    far = stranger.start(0.0)
+    assert sync.offer(far[0], 0.0) == []
+    assert sync.counters.dropped["not_neighbour"] == 1
+    assert sync.offer(mine[0], 0.0) == []  # its own echo is ignored silently
+    out = sync.offer(theirs[0], 0.0)
+    assert [m.round for m in out] == [2]  # round 1 complete: round 2 published
+    assert sync.offer(theirs[0], 0.1) == []
+    assert sync.counters.dropped["stale"] == 1
+    peer.offer(mine[0], 0.0)
+    nxt = peer.offer(out[0], 0.0)  # round 2 of robot 0 buffered (peer is still on round 2)
+    assert nxt == []
+    assert peer.offer(out[0], 0.0) == []
+    assert peer.counters.dropped["duplicate"] == 1
+
+
+def test_a_robot_stuck_behind_adopts_the_final_decision():
+    world = random_world(4, 8, seed=6)
+    msg = WorldMessage("w", world, "cbba")
+    robots = Bus(msg).run()
+    decided = robots[0]
+    final = decided.final_message
+    assert final.final and final.stop == decided.outcome.iterations and final.converged
+    # with most deliveries lost, robots that miss the deciding round's states learn the
+    # decision from a neighbour's final state instead, and still report the same round
+    late = Bus(msg, seed=3, drop=0.6).run()
+    assert {r.outcome.iterations for r in late} == {decided.outcome.iterations}
+
+
+def test_timing_must_be_positive():
+    with pytest.raises(ValueError):
+        RoundTiming(round_timeout=0.0)
