@@ -233,8 +233,8 @@ def _clock(seconds: float) -> str:
 
 
 class Progress:
-    """A one-line progress bar on a terminal; on anything else only a final line, so logs
-    and CI output stay readable."""
+    """A one-line progress bar on a terminal; on anything else a line per tenth of the work
+    and a final one, so logs and CI output stay readable yet show a long run is alive."""
 
     width = 30
 
@@ -251,6 +251,10 @@ class Progress:
         if self.live and (now - self._drawn >= 0.2 or self.done == self.total):
             self._drawn = now
             self.stream.write("\r" + self.line(now - self.started))
+            self.stream.flush()
+        elif not self.live and self.done < self.total and \
+                self.done * 10 // self.total > (self.done - count) * 10 // self.total:
+            self.stream.write(self.line(now - self.started).rstrip() + "\n")
             self.stream.flush()
 
     def line(self, elapsed: float) -> str:

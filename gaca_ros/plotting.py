@@ -22,6 +22,7 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
+from gaca_ros.core.grouping import group_tasks  # noqa: E402
 from gaca_ros.core.world import World  # noqa: E402
 from gaca_ros.experiment import regenerate_world  # noqa: E402
 from gaca_ros.records import ORACLE, Record  # noqa: E402
@@ -201,12 +202,8 @@ def plot_allocation(world: World, panels: Sequence[tuple[str, Sequence[Sequence[
     return _save(fig, path)
 
 
-def task_groups(world: World) -> list[list[int]] | None:
-    """GACA's preprocessing groups of ``world``, or ``None`` while grouping is unavailable."""
-    try:
-        from gaca_ros.core.grouping import group_tasks
-    except ImportError:
-        return None
+def task_groups(world: World) -> list[list[int]]:
+    """GACA's preprocessing groups of ``world`` (Steps 1-4), drawn under its routes."""
     return group_tasks(world.task_dist)
 
 

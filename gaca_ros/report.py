@@ -252,10 +252,12 @@ def _worst_target(claim: str, paper: str, values: Iterable[float],
 def gaca_targets(records: Sequence[Record], label: str) -> list[Target]:
     """The paper's claims about GACA, judged for one GACA label.
 
-    "All configurations converge within 14 iterations" is judged both per run (strict)
-    and per variety cell mean (what the heatmap shows), since the paper leaves it open.
+    "All configurations converge within 14 iterations" is judged per run on the swarm-size
+    worlds (Fig. 3), per run over every world (strict), and per variety cell mean (what the
+    heatmap shows), since the paper leaves it open.
     """
-    sized = _by_size(swarm_size_records(records), label)
+    sized_records = [r for r in swarm_size_records(records) if r.algorithm == label]
+    sized = _by_size(sized_records, label)
     ours = [r for r in records if r.algorithm == label]
     cells = list(variety_cells(records, label).values())
     low, high = PAPER_GACA_IQR
@@ -270,7 +272,10 @@ def gaca_targets(records: Sequence[Record], label: str) -> list[Target]:
                          f"IQR {low:.0f}-{high:.0f}%", sized,
                          lambda rs: quartiles(optimality_values(rs))[0],
                          lambda v: v >= low - TOLERANCE),
-        _worst_target(f"{label}: every run converges within {most} iterations",
+        _worst_target(f"{label}: every swarm-size run (Fig. 3) converges within {most} "
+                      "iterations", f"<= {most}", iteration_values(sized_records), max,
+                      lambda v: v <= most, "runs"),
+        _worst_target(f"{label}: every run of every set converges within {most} iterations",
                       f"<= {most}", iteration_values(ours), max, lambda v: v <= most, "runs"),
         _worst_target(f"{label}: every variety cell's mean iterations <= {most}",
                       f"<= {most}", [c[1] for c in cells], max, lambda v: v <= most,

@@ -7,8 +7,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 #: What an ament_python package needs to build: its metadata and everything it installs.
 PACKAGE_FILES = ("package.xml", "setup.py", "setup.cfg", "resource", "gaca_ros", "launch",
@@ -17,8 +15,7 @@ PACKAGE_FILES = ("package.xml", "setup.py", "setup.cfg", "resource", "gaca_ros",
 
 def test_colcon_builds_the_package_with_its_executables(tmp_path):
     colcon = Path(sys.executable).with_name("colcon")
-    if not colcon.exists():
-        pytest.skip("colcon is not installed in this environment")
+    assert colcon.exists(), "colcon is pinned in requirements.lock; run scripts/setup.sh"
     source = tmp_path / "src" / "gaca_ros"
     source.mkdir(parents=True)
     for name in PACKAGE_FILES:

@@ -7,6 +7,7 @@ index ``i``), so they hash, compare and cross process boundaries trivially.
 from __future__ import annotations
 
 from collections import deque
+from functools import lru_cache
 from typing import Sequence
 
 import numpy as np
@@ -83,23 +84,34 @@ def hop_distances(adj: Adjacency, source: int) -> list[int]:
 
 def components(adj: Adjacency) -> list[list[int]]:
     """Connected components, each sorted, ordered by their smallest agent."""
+    return [list(comp) for comp in _components(adj)]
+
+
+@lru_cache(maxsize=256)
+def _components(adj: Adjacency) -> tuple[tuple[int, ...], ...]:
+    """Cached: every agent of a team asks the same question about the same graph."""
     seen: set[int] = set()
-    out: list[list[int]] = []
+    out: list[tuple[int, ...]] = []
     for start in range(len(adj)):
         if start in seen:
             continue
-        comp = [v for v, d in enumerate(hop_distances(adj, start)) if d >= 0]
+        comp = tuple(v for v, d in enumerate(hop_distances(adj, start)) if d >= 0)
         seen.update(comp)
         out.append(comp)
-    return out
+    return tuple(out)
 
 
 def is_connected(adj: Adjacency) -> bool:
     return len(components(adj)) <= 1
 
 
+@lru_cache(maxsize=256)
 def diameter(adj: Adjacency) -> int:
-    """Largest hop distance between two agents; raises ``ValueError`` if disconnected."""
+    """Largest hop distance between two agents; raises ``ValueError`` if disconnected.
+
+    Cached: each agent of a team derives its timeouts from the diameter of the same graph,
+    and an all-pairs BFS per agent was the largest cost of a 20-robot run.
+    """
     if not adj:
         return 0
     worst = 0

@@ -1,0 +1,245 @@
+"""Several "hosts" on one machine: private network namespaces joined by veth links.
+
+A :class:`Lan` is one Ethernet segment built from nothing but namespaces this process
+creates: a *switch* namespace holding a Linux bridge, and one namespace per host with an
+``eth0`` whose veth peer is a port of that bridge. Hosts get addresses on one private
+``/24`` and no other route, so traffic between them is real IP over the veth links and
+nothing can reach an outside address. Cutting a host's cable is setting its switch port
+down (:meth:`Lan.set_link`): the host keeps its address and route but loses carrier, as an
+unplugged robot would.
+
+The namespaces have no names (no ``/run/netns`` entries): each is held by a file
+descriptor of this process and by the processes started in it, so nothing outlives the
+run even when it is killed; :meth:`Lan.close` also deletes the links explicitly.
+
+:func:`lan_env` is the DDS environment of a fleet on such a LAN: discovery over the subnet
+and the UDPv4 transport only, because Fast DDS shared memory (``/dev/shm`` is shared by
+every namespace) would otherwise carry the data past the links.
+
+:func:`start_fleet` starts fleet processes (:func:`gaca_ros.ros.fleet.fleet_nodes`) on the
+hosts a placement names, with :func:`gaca_ros.ros.fleet.start_node` unchanged, and
+:func:`wait_for_coordinator` waits for the run to end, never longer than a time limit.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import shutil
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Mapping, Sequence
+
+from gaca_ros.ros.fleet import (FleetError, FleetProcess, Isolation, NodeSpec, dds_env, new_netns,
+                                start_node)
+
+#: The private subnet of the LAN (RFC 1918; it exists only inside the namespaces).
+SUBNET = ipaddress.ip_network("10.77.0.0/24")
+#: Name of the bridge in the switch namespace and of each host's interface.
+BRIDGE, HOST_IF = "br0", "eth0"
+#: ``ip`` errors that mean the kernel or the sandbox lacks a feature, not a bug here.
+_UNSUPPORTED = ("Operation not supported", "Operation not permitted", "Unknown device type")
+
+
+class NetnsError(RuntimeError):
+    """An ``ip`` command inside one of the LAN's namespaces failed."""
+
+
+class LanUnavailable(NetnsError):
+    """This machine does not allow the LAN (no privilege, tools or kernel support)."""
+
+
+@dataclass(frozen=True)
+class LinkCounters:
+    """Bytes through one interface, from the kernel's statistics."""
+
+    rx_bytes: int
+    tx_bytes: int
+
+
+@dataclass
+class Host:
+    """One host of the LAN: its namespace (as an :class:`Isolation`), address and port."""
+
+    index: int
+    address: str
+    isolation: Isolation
+    port: str  # its veth peer, a port of the bridge in the switch namespace
+
+
+def _run(where: Isolation, *argv: str) -> str:
+    """Run ``argv`` inside ``where``'s namespace; its stdout, or :class:`NetnsError`.
+
+    ``argv`` may name ``/proc/self/fd/N`` for any open namespace fd of this process: every
+    such fd is passed on, so a command can hand a link from one namespace to another.
+    """
+    command, fds = where.command(argv)
+    result = subprocess.run(command, pass_fds=fds + _netns_fds(argv), capture_output=True,
+                            text=True, check=False)
+    if result.returncode != 0:
+        message = f"{' '.join(argv)}: {result.stderr.strip()}"
+        unsupported = any(text in result.stderr for text in _UNSUPPORTED)
+        raise (LanUnavailable if unsupported else NetnsError)(message)
+    return result.stdout
+
+
+def _netns_fds(argv: Sequence[str]) -> tuple[int, ...]:
+    prefix = "/proc/self/fd/"
+    return tuple(int(arg[len(prefix):]) for arg in argv if arg.startswith(prefix))
+
+
+def _new_namespace() -> Isolation:
+    """A fresh namespace without IPv6, so its links carry only the addresses given here
+    (no link-local addresses, router solicitations or multicast listener reports)."""
+    try:
+        where = Isolation("netns", new_netns())
+    except OSError as exc:
+        raise LanUnavailable(f"cannot create a network namespace: {exc}") from None
+    if Path("/proc/sys/net/ipv6").exists():
+        try:
+            _run(where, "sysctl", "-q", "-w", "net.ipv6.conf.all.disable_ipv6=1",
+                 "net.ipv6.conf.default.disable_ipv6=1")
+        except BaseException:
+            where.close()
+            raise
+    return where
+
+
+class Lan:
+    """``hosts`` namespaces on one bridge (see the module docstring); a context manager.
+
+    Raises :class:`LanUnavailable` where the machine does not allow it, with the reason;
+    whatever was built before a failure is torn down before the error propagates.
+    """
+
+    def __init__(self, hosts: int) -> None:
+        if not 1 <= hosts < SUBNET.num_addresses - 2:
+            raise ValueError(f"a LAN holds 1..{SUBNET.num_addresses - 3} hosts")
+        missing = [tool for tool in ("ip", "nsenter", "sysctl") if shutil.which(tool) is None]
+        if missing:
+            raise LanUnavailable(f"{', '.join(missing)} not installed (iproute2, "
+                                 "util-linux, procps)")
+        self.hosts: list[Host] = []
+        self.switch = _new_namespace()
+        try:
+            _run(self.switch, "ip", "link", "add", BRIDGE, "type", "bridge",
+                 "mcast_snooping", "0")  # flood multicast: discovery needs no IGMP querier
+            _run(self.switch, "ip", "link", "set", BRIDGE, "up")
+            for index in range(hosts):
+                self.hosts.append(self._add_host(index))
+        except BaseException:
+            self.close()
+            raise
+
+    def _add_host(self, index: int) -> Host:
+        host = Host(index, str(SUBNET[index + 1]), _new_namespace(), f"port{index}")
+        try:
+            fd = host.isolation.netns_fd
+            _run(self.switch, "ip", "link", "add", host.port, "type", "veth", "peer", "name",
+                 HOST_IF, "netns", f"/proc/self/fd/{fd}")
+            _run(self.switch, "ip", "link", "set", host.port, "master", BRIDGE, "up")
+            _run(host.isolation, "ip", "address", "add",
+                 f"{host.address}/{SUBNET.prefixlen}", "dev", HOST_IF)
+            _run(host.isolation, "ip", "link", "set", HOST_IF, "up")
+        except BaseException:
+            host.isolation.close()
+            raise
+        return host
+
+    @property
+    def addresses(self) -> list[str]:
+        return [host.address for host in self.hosts]
+
+    def set_link(self, host: Host, up: bool) -> None:
+        """Plug (``up``) or unplug ``host``'s cable at the switch."""
+        _run(self.switch, "ip", "link", "set", host.port, "up" if up else "down")
+
+    def counters(self, host: Host) -> LinkCounters:
+        """What went through ``host``'s ``eth0`` so far (the kernel's 64-bit counters)."""
+        link, = json.loads(_run(host.isolation, "ip", "-json", "-statistics", "link",
+                                "show", "dev", HOST_IF))
+        stats = link["stats64"]
+        return LinkCounters(stats["rx"]["bytes"], stats["tx"]["bytes"])
+
+    def routes(self, host: Host) -> list[str]:
+        """The destinations of ``host``'s IPv4 routes, every table (``default`` if any)."""
+        routes = json.loads(_run(host.isolation, "ip", "-json", "-4", "route", "show",
+                                 "table", "all"))
+        return [route["dst"] for route in routes]
+
+    def host_addresses(self, host: Host) -> list[str]:
+        """Every address of ``host`` on any interface, IPv4 and IPv6, as ``addr/prefix``."""
+        links = json.loads(_run(host.isolation, "ip", "-json", "address", "show"))
+        return sorted(f"{a['local']}/{a['prefixlen']}" for link in links
+                      for a in link.get("addr_info", ()))
+
+    def close(self) -> None:
+        """Delete every link, then drop the namespaces (the kernel frees each once its
+        last process has exited too). Safe to call twice."""
+        for host in self.hosts:
+            if self.switch.netns_fd is not None:
+                try:
+                    _run(self.switch, "ip", "link", "del", host.port)  # and its eth0 peer
+                except NetnsError:
+                    pass  # already gone: its namespace went first
+            host.isolation.close()
+        self.hosts = []
+        self.switch.close()
+
+    def __enter__(self) -> Lan:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+
+def lan_env(domain_id: int, static_peers: Sequence[str] = (),
+            base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The environment of a fleet process on a LAN host: :func:`~gaca_ros.ros.fleet.dds_env`
+    with discovery over the subnet instead of loopback, and Fast DDS on UDPv4 only.
+
+    ``static_peers`` (host addresses) are contacted by unicast besides the multicast
+    announcements, for networks that do not carry multicast; empty: multicast alone.
+    """
+    env = dds_env(domain_id, base)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    env["ROS_STATIC_PEERS"] = ";".join(static_peers)
+    env["FASTDDS_BUILTIN_TRANSPORTS"] = "UDPv4"
+    return env
+
+
+def start_fleet(specs: Sequence[NodeSpec], placement: Mapping[str, Host], *, run_dir: Path,
+                env: Mapping[str, str], processes: list[FleetProcess]) -> None:
+    """Start every spec on the host ``placement`` names for its label, in ``specs`` order
+    (the coordinator last, as :func:`~gaca_ros.ros.fleet.fleet_nodes` orders them).
+
+    Each process is appended to ``processes`` as soon as it runs, so the caller's
+    :func:`~gaca_ros.ros.fleet.stop_processes` stops them also when a later one fails.
+    """
+    unplaced = [spec.label for spec in specs if spec.label not in placement]
+    if unplaced:
+        raise ValueError(f"no host for {', '.join(unplaced)}")
+    for spec in specs:
+        processes.append(start_node(spec, run_dir=run_dir, env=env,
+                                    isolation_=placement[spec.label].isolation))
+
+
+def wait_for_coordinator(processes: Sequence[FleetProcess], *, timeout: float) -> int:
+    """The exit code of the coordinator (the last of ``processes``).
+
+    Raises :class:`~gaca_ros.ros.fleet.FleetError` when another process exits first (a
+    host's fleet member died) or ``timeout`` seconds pass: a run on a LAN must never hang.
+    """
+    coordinator, others = processes[-1], processes[:-1]
+    deadline = time.monotonic() + timeout
+    while (code := coordinator.popen.poll()) is None:
+        dead = next((p for p in others if p.popen.poll() is not None), None)
+        if dead is not None:
+            raise FleetError(f"{dead.spec.label} exited with code {dead.popen.returncode} "
+                             f"before the coordinator finished; see {dead.log_path}")
+        if time.monotonic() > deadline:
+            raise FleetError(f"the fleet did not finish within {timeout} s")
+        time.sleep(0.1)
+    return code
