@@ -11,6 +11,7 @@ import pytest
 from gaca_ros.core.cbba import (
     Action,
     CbbaAgent,
+    default_lost_after,
     discounted_log_gains,
     insertion_geometry,
     minsum_scores,
@@ -21,7 +22,7 @@ from gaca_ros.core.cbba import (
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, readonly
 from gaca_ros.core.metrics import allocation_problems
-from gaca_ros.core.simulator import simulate
+from gaca_ros.core.simulator import Faults, simulate
 from gaca_ros.core.topology import adjacency_from_edges
 from gaca_ros.core.world import make_world
 
@@ -279,6 +280,9 @@ def test_outgoing_state_is_readonly_finite_and_stamped_with_the_round() -> None:
     (dict(score="discounted", speed=0.0), "speed"),
     (dict(score="discounted", task_value=math.nan), "task_value"),
     (dict(adjacency=adjacency_from_edges(2, None)), "adjacency"),
+    (dict(lost_after=0), "lost_after"),
+    (dict(lost_after=2.5), "lost_after"),
+    (dict(lost_after=True), "lost_after"),
 ])
 def test_bad_options_raise_clear_errors(options: dict, message: str) -> None:
     world, _ = line_world()
@@ -290,6 +294,82 @@ def test_bad_agent_id_raises() -> None:
     world, _ = line_world()
     with pytest.raises(ValueError, match="agent_id"):
         CbbaAgent(world, 3)
+
+
+# -- dropout and restart ---------------------------------------------------------------------
+
+
+def test_default_lost_after_follows_the_diameter() -> None:
+    world, _ = line_world()
+    assert CbbaAgent(world, 0).lost_after == default_lost_after(1) == 12
+    line = adjacency_from_edges(3, [(0, 1), (1, 2)])
+    assert CbbaAgent(world, 0, adjacency=line).lost_after == default_lost_after(2) == 16
+    assert CbbaAgent(world, 0, lost_after=3).lost_after == 3
+
+
+def test_a_dead_robots_tasks_are_released_exactly_lost_after_rounds_on() -> None:
+    """Robot 2 last speaks in round 2; with ``lost_after=3`` its news is too old in round 6."""
+    world = random_world(5, 15, seed=1)
+    held_by_2: dict[int, bool] = {}
+
+    def watch(rnd: int, agents, _states) -> None:
+        held_by_2[rnd] = any(2 in a.believed_owners() for a in agents if a.agent_id != 2)
+
+    result = simulate(world, "cbba", options={"lost_after": 3}, faults=Faults(kill={2: 3}),
+                      observer=watch)
+    assert result.converged and result.extra["lost"] == [2]
+    assert allocation_problems(world, result.routes) == [] and result.routes[2] == []
+    assert held_by_2[5] and not held_by_2[6]
+
+
+def test_claims_naming_a_gone_agent_are_ignored_until_its_news_is_fresh() -> None:
+    world, adj = line_world()
+    agent = CbbaAgent(world, 0, adjacency=adj, lost_after=2)
+    for _ in range(4):  # alone: it holds every task
+        agent.local_step()
+        agent.incoming_states([])
+    agent.local_step()
+    # Round 5: agent 1 relays a claim of agent 2 it last heard of in round 1. Table 1 alone
+    # would take it (fresher news than the receiver's, higher bid), but 2 is long gone.
+    agent.incoming_states([state(1, [2, N, N, N], [9.0, 0, 0, 0], [0, 5, 1], step=5)])
+    assert agent.believed_owners().tolist() == [0, 0, 0, 0]
+    agent.local_step()  # round 6: agent 1 has just heard from agent 2 (say, a restart)
+    agent.incoming_states([state(1, [2, N, N, N], [9.0, 0, 0, 0], [0, 6, 5], step=6)])
+    assert agent.believed_owners().tolist() == [2, N, N, N] and agent.bundle() == []
+
+
+def test_a_restarted_robot_takes_over_the_round_clock() -> None:
+    world, adj = line_world()
+    fresh = CbbaAgent(world, 0, adjacency=adj, lost_after=2)
+    fresh.local_step()
+    fresh.incoming_states([state(1, [1, N, N, N], [9.0, 0, 0, 0], [0, 40, 39], step=40)])
+    out = fresh.outgoing_state()
+    assert out.step == 40 and out.s.tolist() == [40.0, 40.0, 39.0]
+
+
+def test_a_new_instance_gives_agents_it_never_heard_of_lost_after_rounds() -> None:
+    """Agent 2 is silent: the restarted agent 0 waits for it 2 rounds after joining in
+    round 40, although on the shared clock it has had no news of 2 since round 0."""
+    world, adj = line_world()
+    fresh = CbbaAgent(world, 0, adjacency=adj, lost_after=2)
+    for rnd in range(40, 44):
+        fresh.local_step()
+        fresh.incoming_states([state(1, [0, 0, 0, 0], [-1.0] * 4, [0, rnd, 0], step=rnd)])
+        assert fresh.converged() == (rnd >= 42)
+
+
+def test_agreement_counts_once_every_neighbour_was_heard_across_rounds() -> None:
+    """Under loss a round rarely hears every neighbour; hearing each once is enough."""
+    world = make_world([[0, 0], [10, 0], [20, 0]], [[1, 0], [11, 0], [21, 0]])
+    agents = [CbbaAgent(world, i) for i in range(3)]
+    for heard_by_0 in ([0, 1, 2], [1], [2]):  # round 1 settles the plan, so it counts not
+        for a in agents:
+            a.local_step()
+        states = [a.outgoing_state() for a in agents]
+        for a in agents:
+            a.incoming_states(states if a.agent_id else [states[k] for k in heard_by_0])
+        assert agents[0].converged() == (heard_by_0 == [2])
+    assert agents[0].believed_owners().tolist() == [0, 1, 2]
 
 
 # -- scores ---------------------------------------------------------------------------------

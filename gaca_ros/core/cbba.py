@@ -24,6 +24,14 @@ by the previous bid in the bundle ("bid warping"), without which CBBA need not c
 
 Time is the round index, never the wall clock, so a world gives the same allocation in the
 in-process simulator and over ROS. Ties between equal bids go to the lower agent index.
+
+Robot dropout (beyond Choi et al., the usual extension): the timestamps ``s`` already say
+how old an agent's news of every other agent is. News of ``m`` older than ``lost_after``
+rounds means ``m`` is gone: the agent resets every task ``m`` holds, ignores claims naming
+``m`` in consensus, no longer waits for ``m`` to count a round as complete, and rebids.
+Fresh news of ``m`` (a restart, a healed link) lets it back in. A restarted agent, which
+starts from round 1, takes over the round clock of the first neighbour it hears, so its
+timestamps stay comparable with everyone else's.
 """
 
 from __future__ import annotations
@@ -206,6 +214,13 @@ def discounted_log_gains(
     return gain[best, np.arange(gain.shape[1])], best
 
 
+def default_lost_after(window: int) -> int:
+    """Rounds of stale news before an agent is presumed gone, from the convergence window
+    (the component's diameter): ``4 * D + 8``, as GACA's default. Lossless news crosses the
+    graph in ``D`` rounds, so only a silent robot, not loss or relaying, goes that stale."""
+    return 4 * window + 8
+
+
 @lru_cache(maxsize=16)
 def _convergence_window(adj: Adjacency, agent: int) -> int:
     """Rounds of agreement an agent needs: its component's diameter, at least 1.
@@ -222,7 +237,9 @@ class CbbaAgent:
 
     ``score`` is ``"minsum"`` or ``"discounted"``; ``max_bundle`` caps the bundle size
     (``None``: unlimited); ``lam`` (discount per unit time, in (0, 1)), ``speed`` and
-    ``task_value`` shape the discounted score only and are rejected with ``"minsum"``.
+    ``task_value`` shape the discounted score only and are rejected with ``"minsum"``;
+    ``lost_after`` is how many rounds old the news of an agent may grow before it is presumed
+    gone (``None``: :func:`default_lost_after` of the graph's diameter).
     """
 
     def __init__(
@@ -236,14 +253,16 @@ class CbbaAgent:
         lam: float | None = None,
         speed: float | None = None,
         task_value: float | None = None,
+        lost_after: int | None = None,
     ) -> None:
         if not 0 <= agent_id < world.n_agents:
             raise ValueError(f"agent_id {agent_id} outside 0..{world.n_agents - 1}")
         if score not in SCORES:
             raise ValueError(f"unknown CBBA score '{score}'; choose from {', '.join(SCORES)}")
-        whole = isinstance(max_bundle, (int, np.integer)) and not isinstance(max_bundle, bool)
-        if max_bundle is not None and not (whole and max_bundle >= 1):
+        if max_bundle is not None and not (_is_whole(max_bundle) and max_bundle >= 1):
             raise ValueError("max_bundle must be a positive integer or None")
+        if lost_after is not None and not (_is_whole(lost_after) and lost_after >= 1):
+            raise ValueError("lost_after must be a positive integer (rounds) or None")
         raw = world_adjacency(world) if adjacency is None else adjacency
         adj = tuple(frozenset(int(v) for v in nbrs) for nbrs in raw)  # hashable, canonical
         if len(adj) != world.n_agents:
@@ -255,14 +274,17 @@ class CbbaAgent:
         self._discount = _discount_options(score, lam, speed, task_value)
         self._neighbours = frozenset(adj[agent_id]) - {agent_id}
         self._window = _convergence_window(adj, agent_id)
+        self.lost_after = default_lost_after(self._window) if lost_after is None else lost_after
         self._z = np.full(world.n_tasks, UNASSIGNED, dtype=np.int64)
         self._y = np.zeros(world.n_tasks, dtype=np.float64)
         self._s = np.zeros(world.n_agents, dtype=np.float64)
         self._bundle: list[int] = []  # tasks in the order they were bid on
         self._path: list[int] = []  # the same tasks in visiting order
         self._round = 0
+        self._joined = 0  # the round (on the shared clock) before this instance's first
         self._last_plan: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
         self._stable_rounds = 0
+        self._unheard = set(self._neighbours)  # not yet heard since the last count
 
     # -- phase 1 ------------------------------------------------------------------------
 
@@ -270,10 +292,12 @@ class CbbaAgent:
         """Start a round: grow the bundle greedily against the current winning bids.
 
         Only tasks the capped bid could still win are scored: with the cap, a task whose
-        holder already beats the cap is out of reach whatever its marginal score.
+        holder already beats the cap is out of reach whatever its marginal score. Tasks of
+        agents presumed gone are released first, so they are bid on like unassigned ones.
         """
         self._round += 1
         self._s[self.agent_id] = self._round
+        self._release_gone()
         i, z, y = self.agent_id, self._z, self._y
         while self.max_bundle is None or len(self._bundle) < self.max_bundle:
             cap = y[self._bundle[-1]] if self._bundle else np.inf
@@ -290,6 +314,20 @@ class CbbaAgent:
             self._path.insert(int(positions[best]), task)
             self._bundle.append(task)
             z[task], y[task] = i, float(bids[best])
+
+    def _gone(self, news: np.ndarray) -> np.ndarray:
+        """Mask of agents whose latest news (timestamps ``news``) is over ``lost_after``
+        rounds old. News from before this instance joined counts as of joining: a robot that
+        starts late or restarts gives everyone the full ``lost_after`` to be heard from."""
+        return self._round - np.maximum(news, self._joined) > self.lost_after
+
+    def _release_gone(self) -> None:
+        """Reset every task held by an agent presumed gone; knowing that is a change, so the
+        convergence count restarts."""
+        held = self._gone(self._s)[np.maximum(self._z, 0)] & (self._z != UNASSIGNED)
+        if held.any():
+            self._z[held], self._y[held] = UNASSIGNED, 0.0
+            self._restart_count()
 
     def _marginal_scores(self, tasks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         start, dist = self.world.agent_dist[self.agent_id], self.world.task_dist
@@ -311,9 +349,12 @@ class CbbaAgent:
 
         States from non-neighbours, from itself or from another algorithm are ignored; a
         sender heard twice counts once (its latest step). Senders are processed in index
-        order so the outcome never depends on arrival order.
+        order so the outcome never depends on arrival order. Agreement counts once every
+        neighbour not presumed gone has been heard since the previous count (see
+        :meth:`converged`).
         """
         heard = self._neighbour_states(states)
+        self._catch_up(heard)
         agree = all(np.array_equal(st.z, self._z) and np.array_equal(st.y, self._y)
                     for st in heard)
         for state in heard:
@@ -321,11 +362,35 @@ class CbbaAgent:
         self._release_outbid()
         plan = (tuple(self._bundle), tuple(self._path))
         if plan != self._last_plan or not agree:
-            self._stable_rounds = 0
-        elif len(heard) == len(self._neighbours):
-            self._stable_rounds += 1
-        # else: an incomplete round neither confirms nor refutes agreement.
+            self._restart_count()
+        else:
+            self._unheard -= {st.sender for st in heard} | self._gone_ids()
+            if not self._unheard:
+                self._stable_rounds += 1
+                self._unheard = set(self._neighbours)
         self._last_plan = plan
+
+    def _restart_count(self) -> None:
+        """Something changed: agreement must be seen afresh from every neighbour."""
+        self._stable_rounds = 0
+        self._unheard = set(self._neighbours)
+
+    def _catch_up(self, heard: Sequence[AgentState]) -> None:
+        """Move this agent's round clock up to the latest neighbour's.
+
+        Only a robot that started late or restarted is behind (it counts from round 1); its
+        timestamps must be on the shared clock for Table 1 and the staleness test to compare
+        them with anyone else's.
+        """
+        ahead = max((st.step for st in heard), default=0) - self._round
+        if ahead > 0:
+            self._round += ahead
+            self._joined += ahead
+            self._s[self.agent_id] = self._round
+
+    def _gone_ids(self) -> frozenset[int]:
+        """Agents presumed gone on this agent's own news (no sender's in view)."""
+        return frozenset(np.flatnonzero(self._gone(self._s)).tolist())
 
     def _neighbour_states(self, states: Sequence[AgentState]) -> list[AgentState]:
         latest: dict[int, AgentState] = {}
@@ -342,13 +407,20 @@ class CbbaAgent:
         """Apply Table 1 for every task where the sender's (z, y) differs, then timestamps.
 
         Tasks where both agree need no rule: every row of the table leaves them as they are.
+        A claim naming an agent that is presumed gone even on the sender's news is ignored:
+        the sender will drop it as soon as it notices too.
         """
         i, k = self.agent_id, state.sender
         z, y = self._z, self._y
         differ = np.flatnonzero((state.z != z) | (state.y != y))
+        news = np.maximum(self._s, state.s)
+        news[k] = self._round
+        gone = self._gone(news)
         s_k, s_i = state.s.tolist(), self._s.tolist()
         for j, z_kj, y_kj in zip(differ.tolist(), state.z[differ].tolist(),
                                  state.y[differ].tolist()):
+            if z_kj != UNASSIGNED and gone[z_kj]:
+                continue
             action = table_action(i, k, z_kj, y_kj, int(z[j]), float(y[j]), s_k, s_i)
             if action is Action.UPDATE:
                 z[j], y[j] = z_kj, (y_kj if z_kj != UNASSIGNED else 0.0)
@@ -378,10 +450,13 @@ class CbbaAgent:
     # -- results ------------------------------------------------------------------------
 
     def converged(self) -> bool:
-        """Agreement with every neighbour and an unchanged plan for D complete rounds.
+        """Agreement with every neighbour and an unchanged plan, counted D times.
 
-        D is the diameter of the agent's communication graph (1 when fully connected).
-        Rounds missing a neighbour do not count; any disagreement or plan change resets.
+        D is the diameter of the agent's communication graph (1 when fully connected). A
+        count needs every neighbour (not presumed gone) heard since the previous count,
+        not necessarily in one round: with lossless links that is every round, while under
+        loss a round hearing all of many neighbours is rare (``(1 - p) ** degree``). Any
+        disagreement or plan change resets the count.
         """
         return self._stable_rounds >= self._window
 
@@ -394,6 +469,11 @@ class CbbaAgent:
 
     def believed_owners(self) -> np.ndarray:
         return self._z.copy()
+
+
+def _is_whole(value: object) -> bool:
+    """An integer, numpy's included, but not a bool (``True`` is no bundle size)."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
 def _discount_options(score: str, lam: float | None, speed: float | None,

@@ -191,7 +191,7 @@ class GacaAgent:
         s[self.agent_id] = self.iteration
         return AgentState(ALGORITHM, self.agent_id, self.step, readonly(z, np.int64),
                           readonly(y, float), readonly(s, float), o=readonly(o, np.int64),
-                          done=self._converged, payload=payload)
+                          done=self.converged(), payload=payload)
 
     def incoming_states(self, states: Sequence[AgentState]) -> None:
         """Phase 2: collect proposals (direct and relayed) and commit every iteration whose
@@ -203,14 +203,15 @@ class GacaAgent:
             self._last_heard[state.sender] = self.step
             self._absorb(state)
         self._commit_ready()
-        if self._converged and self.agent_id in self.base.live:
+        if self._converged:
             # after convergence a neighbour's silence is the only sign it is gone
             gone = sorted(m for m in self.neighbors & self.base.live
                           if self.step - self._last_heard.get(m, 0) > self.lost_after)
             if gone:
                 self._start_iteration()
             self._silent.update({m: self.lost_after for m in gone})
-        for agent in self._missing() if self.agent_id in self.base.live else ():
+        # also while not live itself: the live agents it waits for may all have died
+        for agent in self._missing():
             self._silent[agent] = self._silent.get(agent, 0) + 1
             if self._silent[agent] > self.lost_after:
                 self._count("declared_lost")
@@ -220,7 +221,9 @@ class GacaAgent:
         self._need = frozenset() if started_now else frozenset(self._missing())
 
     def converged(self) -> bool:
-        return self._converged
+        """Nothing left to do: the last iteration changed nothing, and this agent takes
+        part (an agent alive but outside ``live`` still has to rejoin)."""
+        return self._converged and self.agent_id in self.base.live
 
     def route(self) -> list[int]:
         return list(self.base.routes[self.agent_id])
@@ -350,6 +353,12 @@ class GacaAgent:
         self.lost -= set(outcome.joined)
         self._joiners -= set(outcome.joined)
         self.base = outcome.base
+        if not self.base.live:
+            # every participant is gone: carry on alone (another survivor doing the same
+            # forks, and fork healing merges the two)
+            base = self.base
+            self.base = Allocation(base.z, base.o, base.y, base.n_agents,
+                                   frozenset({self.agent_id}))
         if outcome.changed or self._joiners - self.base.live:
             self._start_iteration()  # (pending joiners: the next proposal admits them)
         else:
