@@ -195,6 +195,34 @@ def test_third_party_row_uses_timestamps_through_incoming_states(s_k2: float,
     assert agent.believed_owners()[0] == owner
 
 
+def test_every_sender_of_a_round_is_judged_against_the_start_of_round_stamps() -> None:
+    """Receiver 4 holds agent 0's stale claim, tied with agent 1's (both 1 from the task,
+    so 0 wins the tie). Sender 2 has fresher news of 1 only: Table 1 leaves the claim.
+    Sender 3 has fresher news of both 0 and 1 than 4 had when the round began and must
+    dislodge it; had sender 2's stamps been merged first, 3 would look fresher about 1 no
+    more and the stale claim would stay for good (the range:30 deadlock)."""
+    world = make_world([[1, 0], [-1, 0], [0, 5], [0, -5], [100, 100]], [[0, 0]])
+    adj = adjacency_from_edges(5, [(4, 2), (4, 3), (2, 1), (3, 0), (3, 1)])
+    agent = CbbaAgent(world, 4, adjacency=adj)
+    agent.local_step()
+    agent.incoming_states([state(2, [0], [-1.0], [9, 8, 10, 0, 9], step=10)])
+    assert agent.believed_owners().tolist() == [0]
+    agent.local_step()  # round 11
+    agent.incoming_states([state(2, [1], [-1.0], [9, 10, 11, 10, 10], step=11),
+                           state(3, [1], [-1.0], [10, 10, 10, 11, 10], step=11)])
+    assert agent.believed_owners().tolist() == [1]
+    assert agent.outgoing_state().s.tolist() == [10.0, 10.0, 11.0, 11.0, 11.0]
+
+
+def test_minsum_converges_on_the_range_graph_that_deadlocked() -> None:
+    """paper-a15-0007 on range:30 once hit the round cap (1148 rounds) on exactly that."""
+    world = random_world(15, seed=0, index=7, name="paper-a15-0007")
+    result = simulate(world, "cbba", options={"score": "minsum"}, topology="range:30")
+    assert result.converged, result.reason
+    assert allocation_problems(world, result.routes) == []
+    assert result.routes == simulate(world, "cbba", options={"score": "minsum"}).routes
+
+
 def test_consensus_ignores_arrival_order_and_duplicates() -> None:
     world = random_world(5, 14, seed=2, index=1)
     agents = [CbbaAgent(world, i) for i in range(5)]

@@ -3,7 +3,9 @@
 Each round an agent greedily grows its bundle (phase 1), broadcasts its winners ``z``,
 winning bids ``y`` and timestamps ``s``, and then runs the pairwise consensus table of Choi
 et al. (Table 1) against every neighbour's state (phase 2), releasing any task it was
-outbid on together with everything it added after that task.
+outbid on together with everything it added after that task. Every sender of a round is
+judged against the receiver's timestamps as they stood when the round began, and the
+timestamps are merged once, after all of them: the synchronous form of the consensus.
 
 Two scores are offered (``score=``):
 
@@ -349,16 +351,23 @@ class CbbaAgent:
 
         States from non-neighbours, from itself or from another algorithm are ignored; a
         sender heard twice counts once (its latest step). Senders are processed in index
-        order so the outcome never depends on arrival order. Agreement counts once every
-        neighbour not presumed gone has been heard since the previous count (see
-        :meth:`converged`).
+        order so the outcome never depends on arrival order, each against the timestamps
+        held before the round (:meth:`_merge`); the timestamps become the maximum over the
+        receiver and every sender first, as that is also the freshest news of who is gone.
+        Agreement counts once every neighbour not presumed gone has been heard since the
+        previous count (see :meth:`converged`).
         """
         heard = self._neighbour_states(states)
         self._catch_up(heard)
         agree = all(np.array_equal(st.z, self._z) and np.array_equal(st.y, self._y)
                     for st in heard)
+        before = self._s.copy()
         for state in heard:
-            self._merge(state)
+            np.maximum(self._s, state.s, out=self._s)
+            self._s[state.sender] = self._round
+        gone = self._gone(self._s)
+        for state in heard:
+            self._merge(state, before, gone)
         self._release_outbid()
         plan = (tuple(self._bundle), tuple(self._path))
         if plan != self._last_plan or not agree:
@@ -403,20 +412,22 @@ class CbbaAgent:
                 latest[state.sender] = state
         return [latest[k] for k in sorted(latest)]
 
-    def _merge(self, state: AgentState) -> None:
-        """Apply Table 1 for every task where the sender's (z, y) differs, then timestamps.
+    def _merge(self, state: AgentState, before: np.ndarray, gone: np.ndarray) -> None:
+        """Apply Table 1 for every task where the sender's (z, y) differs.
 
-        Tasks where both agree need no rule: every row of the table leaves them as they are.
-        A claim naming an agent that is presumed gone even on the sender's news is ignored:
-        the sender will drop it as soon as it notices too.
+        ``before`` are the receiver's timestamps at the start of the round, against which
+        every sender of the round is judged (the synchronous form of the consensus): merged
+        after each sender instead, the first sender's stamps would make no later sender of
+        the round look fresher, and a stale claim that only a later neighbour could dislodge
+        would be left forever (see ``docs/cbba.md``). ``gone`` marks the agents presumed
+        gone on the freshest news of the round; a claim naming one is ignored: its sender
+        will drop it as soon as it notices too. Tasks where both agree need no rule: every
+        row of the table leaves them as they are.
         """
         i, k = self.agent_id, state.sender
         z, y = self._z, self._y
         differ = np.flatnonzero((state.z != z) | (state.y != y))
-        news = np.maximum(self._s, state.s)
-        news[k] = self._round
-        gone = self._gone(news)
-        s_k, s_i = state.s.tolist(), self._s.tolist()
+        s_k, s_i = state.s.tolist(), before.tolist()
         for j, z_kj, y_kj in zip(differ.tolist(), state.z[differ].tolist(),
                                  state.y[differ].tolist()):
             if z_kj != UNASSIGNED and gone[z_kj]:
@@ -426,9 +437,6 @@ class CbbaAgent:
                 z[j], y[j] = z_kj, (y_kj if z_kj != UNASSIGNED else 0.0)
             elif action is Action.RESET:
                 z[j], y[j] = UNASSIGNED, 0.0
-        np.maximum(self._s, state.s, out=self._s)
-        self._s[k] = self._round
-        self._s[i] = self._round
 
     def _release_outbid(self) -> None:
         """Drop the first task this agent no longer wins and every task bid after it.
