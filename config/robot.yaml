@@ -10,6 +10,7 @@
     resend_period: 0.2
     inject_loss: 0.0
     inject_seed: 0
+    kill_at_round: 0
     max_agents: 1000
     max_tasks: 5000
     max_message_bytes: 8388608

@@ -121,7 +121,8 @@ class Counters:
     received: int = 0
     resends: int = 0
     timeouts: int = 0
-    lost_peers: tuple[int, ...] = ()
+    lost_peers: tuple[int, ...] = ()  # still lost when the robot stopped
+    catch_ups: int = 0
     dropped: Mapping[str, int] = field(default_factory=dict)
 
 
@@ -565,7 +566,8 @@ class Codec:
             data = _DECODER.decode(text.decode() if isinstance(text, bytes) else text)
         except CodecError:
             raise
-        except (ValueError, TypeError) as exc:
+        except (ValueError, TypeError, RecursionError) as exc:
+            # RecursionError: nesting deeper than the C parser's stack guard ("[[[...")
             raise CodecError("json", f"not JSON ({exc})") from None
         if type(data) is not dict:
             raise CodecError("json", f"a message must be a JSON object, got {_json_type(data)}")
@@ -646,8 +648,8 @@ class Codec:
                 "seconds": float(msg.seconds),
                 "counters": {"sent": c.sent, "sent_bytes": c.sent_bytes,
                              "received": c.received, "resends": c.resends,
-                             "timeouts": c.timeouts, "lost_peers": list(c.lost_peers),
-                             "dropped": dict(c.dropped)}}
+                             "timeouts": c.timeouts, "catch_ups": c.catch_ups,
+                             "lost_peers": list(c.lost_peers), "dropped": dict(c.dropped)}}
         return self._encode("result", data, _Ctx(tasks=n_tasks))
 
     def decode_result(self, text: str | bytes, *, worlds: Mapping[str, World],
@@ -666,7 +668,7 @@ class Codec:
         counters = Counters(sent=c["sent"], sent_bytes=c["sent_bytes"],
                             received=c["received"], resends=c["resends"],
                             timeouts=c["timeouts"], lost_peers=tuple(c["lost_peers"]),
-                            dropped=dict(c["dropped"]))
+                            catch_ups=c.get("catch_ups", 0), dropped=dict(c["dropped"]))
         return ResultMessage(world_id=d["world_id"], robot=d["robot"],
                              route=tuple(d["route"]), iterations=d["iterations"],
                              rounds=d["rounds"], converged=d["converged"], cost=d["cost"],

@@ -236,7 +236,8 @@ def test_paper_targets_judge_the_claims():
     verdicts = {t.claim: t.met for t in paper_targets(records)}
     assert verdicts["gaca: median optimality ~97% at every size"] is True
     assert verdicts["cbba-discounted: median optimality 81-84% (baseline)"] is True
-    assert verdicts["gaca: every run converges within 14 iterations"] is False
+    assert verdicts["gaca: every swarm-size run (Fig. 3) converges within 14 iterations"]
+    assert verdicts["gaca: every run of every set converges within 14 iterations"] is False
     assert verdicts["gaca: every variety cell's mean iterations <= 14"] is False
     assert verdicts["gaca: every variety cell >= 90% mean optimality"] is False
     assert verdicts["gaca vs cbba-discounted: median optimality ahead by 13-16 points"] is True
@@ -247,8 +248,9 @@ def test_cli_ros_transport_hands_over_to_the_fleet(tmp_path, world_file, monkeyp
     fleet = pytest.importorskip("gaca_ros.ros.fleet")
     seen = {}
 
-    def fake_fleet(worlds, labels, out, *, settings, progress):
+    def fake_fleet(worlds, labels, out, *, settings, timing, faults, progress):
         seen.update(worlds=[w.name for w in worlds], labels=labels, loss=settings.loss)
+        assert timing == fleet.RoundTiming() and not faults.robots
         with RecordWriter(out) as writer:
             writer.write([Record(w.name, label, w.n_agents, w.n_tasks, transport="ros")
                           for w in worlds for label in labels])

@@ -62,8 +62,10 @@ def test_fleet_allocates_exactly_like_the_simulator(tmp_path, algorithm, robots_
     settings = run_settings(topology=topology, loss=loss, seed=3)
     label = "cbba-minsum" if algorithm == "cbba" else algorithm
     out = tmp_path / "records.jsonl"
+    run_dir = tmp_path / "run"  # names this run's processes: others may run beside it
     summary = run_ros_experiment(worlds, [label, "milp"], out, settings=settings,
-                                 robots_per_process=robots_per_process, timeout=HANG_GUARD)
+                                 robots_per_process=robots_per_process, timeout=HANG_GUARD,
+                                 run_dir=run_dir)
     assert summary.ok and summary.isolation in ("inherited", "netns")
     assert set(summary.peak_rss_mb) == {"oracle", "coordinator"} | {
         s.label for s in fleet_nodes(robots=4, robots_per_process=robots_per_process)
@@ -79,7 +81,7 @@ def test_fleet_allocates_exactly_like_the_simulator(tmp_path, algorithm, robots_
         assert records[(world.name, "milp")].proven
         assert ros.extra["ros"]["messages"] > 0
     assert out.with_suffix(".oracle.jsonl").exists()
-    assert not fleet_pids(Path("gaca-fleet-"))  # the default run directory's processes
+    assert not fleet_pids(run_dir)
     if robots_per_process == 1 and algorithm == ALGORITHMS[0]:
         again = run_ros_experiment(worlds, [label, "milp"], out, settings=settings,
                                    timeout=HANG_GUARD)  # resume: nothing left to run

@@ -3,6 +3,10 @@
 Records go to ``--out`` as JSON lines (a CSV copy beside it); a re-run skips the worlds
 already there. Exit codes: 0 done, 1 an algorithm raised (records so far are kept), 2 bad
 input (nothing written), 130 interrupted (records so far are kept).
+
+With ``--transport ros``, ``--kill``, ``--restart`` and ``--late`` inject process faults
+(``gaca_ros.ros.fleet.FaultPlan``; see ``docs/ros_reliability.md``) and ``--round-timeout``
+and ``--dropout-timeout`` set how long robots wait for a silent neighbour.
 """
 
 from __future__ import annotations
@@ -18,6 +22,9 @@ from gaca_ros.experiment import (PROTOCOLS, parse_algorithms, preflight, protoco
                                  run_experiment, run_settings)
 from gaca_ros.records import read_records
 from gaca_ros.report import format_summary, summarize
+from gaca_ros.ros import fleet
+from gaca_ros.ros.fleet import FaultPlan, parse_fault
+from gaca_ros.ros.rounds import RoundTiming
 
 TRANSPORTS = ("inproc", "ros")
 DEFAULT_ALGORITHMS = "gaca,cbba-discounted,cbba-minsum"
@@ -50,7 +57,39 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True,
                    help="results file (JSONL, appended to; CSV written beside it)")
     add_run_arguments(p)
+    ros = p.add_argument_group("ROS transport: timing and fault injection")
+    timing = RoundTiming()
+    ros.add_argument("--round-timeout", type=float, default=timing.round_timeout,
+                     metavar="S", help="seconds a round waits for a neighbour before it "
+                     f"proceeds without it (default: {timing.round_timeout})")
+    ros.add_argument("--dropout-timeout", type=float, default=timing.dropout_timeout,
+                     metavar="S", help="seconds of silence after which a neighbour is lost "
+                     f"and its tasks are released (default: {timing.dropout_timeout})")
+    ros.add_argument("--kill", action="append", default=[], metavar="ROBOT@ROUND",
+                     help="SIGKILL robot ROBOT's process instead of publishing its state "
+                     "of round ROUND of a world (repeatable)")
+    ros.add_argument("--restart", action="append", default=[], metavar="ROBOT@SECONDS",
+                     help="start a fresh process for a --kill'ed robot SECONDS after its "
+                     "death (repeatable)")
+    ros.add_argument("--late", action="append", default=[], metavar="ROBOT@SECONDS",
+                     help="start robot ROBOT's process SECONDS after the others "
+                     "(repeatable)")
     p.set_defaults(run=run)
+
+
+def ros_options(args: argparse.Namespace) -> tuple[RoundTiming, FaultPlan]:
+    """The round timing and fault plan of the ROS options; faults need ``--transport ros``."""
+    try:
+        timing = RoundTiming(round_timeout=args.round_timeout,
+                             dropout_timeout=args.dropout_timeout)
+        faults = FaultPlan(kill=dict(parse_fault(k, int) for k in args.kill),
+                           restart=dict(parse_fault(r) for r in args.restart),
+                           late=dict(parse_fault(t) for t in args.late))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    if faults.robots and args.transport != "ros":
+        raise UsageError("--kill, --restart and --late need --transport ros")
+    return timing, faults
 
 
 def selected_worlds(args: argparse.Namespace) -> list[World]:
@@ -78,12 +117,13 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--jobs must be 0 (all cores) or more")
     settings = run_settings(args)
     labels = parse_algorithms(args.algorithms, settings)
+    timing, faults = ros_options(args)
     worlds = selected_worlds(args)
     _check_out(args.out)
     try:
         preflight(labels, settings)
         if args.transport == "ros":
-            run_ros(worlds, labels, args.out, settings)
+            run_ros(worlds, labels, args.out, settings, timing=timing, faults=faults)
         else:
             run_experiment(worlds, labels, args.out, settings=settings,
                            jobs=args.jobs or None)
@@ -96,11 +136,15 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_ros(worlds: list[World], labels: tuple[str, ...], out: Path,
-            settings: argparse.Namespace) -> None:
-    """``--transport ros``: ``gaca_ros.ros.fleet`` runs one node per robot and writes the
-    same records (its coordinator uses ``records.record_from_run``)."""
+            settings: argparse.Namespace, *, timing: RoundTiming = RoundTiming(),
+            faults: FaultPlan = FaultPlan()) -> None:
+    """``--transport ros``: ``gaca_ros.ros.fleet`` (pure Python; the nodes it starts need
+    rclpy) runs one node per robot and writes the same records (its coordinator uses
+    ``records.record_from_run``)."""
+    robots = max(w.n_agents for w in worlds)
     try:
-        from gaca_ros.ros.fleet import run_ros_experiment
-    except ImportError as exc:
-        raise UsageError(f"--transport ros is not available: {exc}") from None
-    run_ros_experiment(worlds, labels, out, settings=settings, progress=sys.stderr)
+        faults.check(robots)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    fleet.run_ros_experiment(worlds, labels, out, settings=settings, timing=timing,
+                             faults=faults, progress=sys.stderr)

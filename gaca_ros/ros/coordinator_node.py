@@ -8,6 +8,11 @@ robots agree on owners and on the stopping round) and turns the results into the
 with the oracle's optimum attached once it arrives. Jobs run one after another; the oracle
 works on earlier worlds meanwhile, so it never holds the robots up.
 
+A robot that dies is not waited for: a job closes once every agent has either reported or
+is named lost by a robot that did (it was silent for that robot's ``dropout_timeout`` when
+the robot stopped), and the record names the lost robots in ``extra["lost"]`` as the
+simulator's does. ``world_timeout`` bounds every job regardless.
+
 The bookkeeping lives in :class:`Campaign` (no rclpy), the node only moves messages. The
 process exits with 0 when every record converged, 1 otherwise, 2 on bad input.
 """
@@ -65,8 +70,19 @@ class Job:
         return 0 if self.label == ORACLE else self.world.n_agents
 
     @property
+    def lost(self) -> list[int]:
+        """Agents a robot which did report names lost, unless they reported convergence
+        themselves: the survivors finished without them (see the module docstring). A lost
+        robot's own late, unconverged report (it came back after the others had stopped)
+        does not count against the survivors' allocation."""
+        named = {p for r in self.results.values() for p in r.counters.lost_peers}
+        return sorted(i for i in named.intersection(range(self.robots))
+                      if i not in self.results or not self.results[i].converged)
+
+    @property
     def complete(self) -> bool:
-        return len(self.results) >= self.robots
+        """Every agent has reported or is lost."""
+        return len(self.results) + len(self.lost) >= self.robots
 
 
 @dataclass
@@ -217,45 +233,51 @@ class Campaign:
 def job_run(job: Job, *, seconds: float, timeout: float | None = None) -> RunResult:
     """The robots' results of one job as the simulator's :class:`RunResult`.
 
-    Mirrors ``core.simulator``: converged only if every robot stopped on convergence, all
-    at the same round, agreeing on every owner, with a valid allocation.
+    Mirrors ``core.simulator``: converged only if every surviving robot stopped on
+    convergence, all at the same round, agreeing on every owner, none of them a lost robot,
+    with a valid allocation.
     """
     world, msg = job.world, job.message
     n = world.n_agents
-    results = job.results
+    lost = job.lost
+    results = {i: r for i, r in job.results.items() if i not in lost}
     routes = [list(results[i].route) if i in results else [] for i in range(n)]
     iterations = sorted({r.iterations for r in results.values() if r.iterations is not None})
     converged = bool(results) and all(r.converged for r in results.values())
     reason = next((r.reason for r in results.values() if r.reason), None)
-    missing = [i for i in range(n) if i not in results]
+    missing = [i for i in range(n) if i not in results and i not in lost]
     if missing:
         converged = False
         reason = f"no result from robot(s) {missing[:10]} within {timeout} s"
     elif len(iterations) > 1:
         converged, reason = False, f"robots stopped at different rounds {iterations}"
     elif converged:
-        owners = [results[i].owners for i in range(n)]
+        owners = [r.owners for _, r in sorted(results.items())]
         if any(o != owners[0] for o in owners[1:]):
             converged, reason = False, "agents disagree on task owners"
+        elif set(owners[0]) & set(lost):
+            converged, reason = False, f"tasks still held by lost robots {lost}"
         elif problems := allocation_problems(world, routes):
             converged, reason = False, "; ".join(problems)
     if converged:
         reason = None
-    counters = [r.counters for r in results.values()]
+    counters = [r.counters for r in job.results.values()]  # every robot that reported
     dropped: dict[str, int] = {}
     for c in counters:
         for key, value in c.dropped.items():
             dropped[key] = dropped.get(key, 0) + value
-    extra = {"ros": {
+    extra: dict[str, Any] = {"lost": lost} if lost else {}
+    extra["ros"] = {
         "world_id": msg.world_id,
         "rounds": max((r.rounds for r in results.values()), default=0),
         "messages": sum(c.sent for c in counters),
         "bytes": sum(c.sent_bytes for c in counters),
         "resends": sum(c.resends for c in counters),
         "timeouts": sum(c.timeouts for c in counters),
+        "catch_ups": sum(c.catch_ups for c in counters),
         "lost_peers": sorted({p for c in counters for p in c.lost_peers}),
         "dropped": dropped,
-    }}
+    }
     return RunResult(world.name, msg.algorithm,
                      world.allocation_cost(routes) if converged else None, routes,
                      iterations[-1] if iterations else None, converged, seconds, msg.refine,

@@ -7,6 +7,11 @@ fleet (:func:`fleet_nodes` decides which processes with which parameters; the la
 process down: SIGINT to each process group, then SIGTERM, then SIGKILL, also on Ctrl-C,
 SIGTERM or a failure; children also die with this process (``PR_SET_PDEATHSIG``).
 
+A process that exits before the coordinator fails the run at once (:class:`FleetError`),
+unless its death was planned: a :class:`FaultPlan` kills robot processes mid-allocation
+(SIGKILL), restarts them and starts robots late, for fault experiments; the survivors then
+finish without a dead robot, and the record names it (``docs/ros_reliability.md``).
+
 DDS traffic never leaves the machine. By default the fleet gets a private network
 namespace of its own with only loopback up (:func:`new_netns`; needs root), which also
 keeps concurrent runs apart; where that is not possible, discovery is pinned to loopback
@@ -36,7 +41,7 @@ import time
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any, Mapping, Sequence, TextIO
+from typing import IO, Any, Callable, Mapping, Sequence, TextIO
 
 import yaml
 
@@ -228,16 +233,77 @@ def dds_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, 
 # ------------------------------------------------------------ node descriptions
 
 @dataclass(frozen=True)
+class FaultPlan:
+    """Process faults of a fleet run, by robot id (each such robot gets a process of its own).
+
+    ``kill``: robot -> round; the robot's process SIGKILLs itself instead of publishing
+    its state of that round of a world, so it is gone from that round on as in the
+    simulator's ``Faults(kill=...)`` (a round, not a time, so the kill lands
+    mid-allocation however fast the machine is). ``restart``: robot -> seconds; a fresh
+    process for a killed robot starts that long after the death. ``late``: robot ->
+    seconds; the robot's process starts that long after the others, and the coordinator
+    does not wait for it before the first world.
+    """
+
+    kill: Mapping[int, int] = field(default_factory=dict)
+    restart: Mapping[int, float] = field(default_factory=dict)
+    late: Mapping[int, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if any(r < 1 for r in self.kill.values()):
+            raise ValueError("kill rounds count from 1")
+        if any(t < 0 for t in (*self.restart.values(), *self.late.values())):
+            raise ValueError("restart and late delays must not be negative")
+        if not set(self.restart) <= set(self.kill):
+            raise ValueError(f"restart of robot(s) {sorted(set(self.restart) - set(self.kill))}"
+                             " that no kill stops")
+
+    @property
+    def robots(self) -> set[int]:
+        return {*self.kill, *self.late}
+
+    def check(self, robots: int) -> None:
+        """Every robot named is one of the fleet's ``0..robots-1``."""
+        outside = sorted(r for r in self.robots if not 0 <= r < robots)
+        if outside:
+            raise ValueError(f"fault plan names robot(s) {outside} outside 0..{robots - 1}")
+
+
+def parse_fault(text: str, kind: type = float) -> tuple[int, Any]:
+    """``ROBOT@VALUE`` (the CLI's ``--kill 2@5``) as ``(robot, value)``."""
+    robot, sep, value = text.partition("@")
+    try:
+        if not sep:
+            raise ValueError(text)
+        return int(robot), kind(value)
+    except ValueError:
+        raise ValueError(f"expected ROBOT@{kind.__name__.upper()}, got {text!r}") from None
+
+
+@dataclass(frozen=True)
 class NodeSpec:
-    """One process of the fleet: an executable of the package and its parameters."""
+    """One process of the fleet: an executable of the package and its parameters;
+    ``delay``: seconds after the fleet's start it is started (a late robot); ``restart``:
+    seconds after its planned kill a fresh process replaces it (None: it stays dead)."""
 
     executable: str
     label: str
     parameters: Mapping[str, Any]
+    delay: float = 0.0
+    restart: float | None = None
 
     @property
     def module(self) -> str:
         return f"gaca_ros.ros.{self.executable}_node"
+
+    @property
+    def planned_kill(self) -> bool:
+        return self.parameters.get("kill_at_round", 0) > 0
+
+    def replacement(self) -> NodeSpec:
+        """The fresh process that replaces this one after its planned kill."""
+        return NodeSpec(self.executable, f"{self.label}-restart",
+                        {**self.parameters, "kill_at_round": 0})
 
 
 def _table(executable: str) -> tuple[params.Param, ...]:
@@ -248,25 +314,34 @@ def _table(executable: str) -> tuple[params.Param, ...]:
 def fleet_nodes(*, robots: int, robots_per_process: int = 1,
                 coordinator: Mapping[str, Any] | None = None,
                 oracle: Mapping[str, Any] | None = None,
-                robot: Mapping[str, Any] | None = None) -> list[NodeSpec]:
+                robot: Mapping[str, Any] | None = None,
+                faults: FaultPlan = FaultPlan()) -> list[NodeSpec]:
     """The processes of a fleet: the oracle (when ``oracle`` is not None), robots
-    ``0..robots-1`` in groups of ``robots_per_process``, and the coordinator last.
+    ``0..robots-1`` in groups of ``robots_per_process`` (a robot ``faults`` names in a
+    process of its own, so its kill takes no other robot along), and the coordinator last.
 
     Parameters not given keep their node defaults; the coordinator is told how many world
-    subscribers to wait for.
+    subscribers to wait for (late robots are not among them).
     """
     if robots < 1 or robots_per_process < 1:
         raise ValueError("robots and robots_per_process must be at least 1")
+    faults.check(robots)
     specs = []
     if oracle is not None:
         specs.append(NodeSpec("oracle", "oracle", params.merged(params.ORACLE, oracle)))
-    for first in range(0, robots, robots_per_process):
-        ids = list(range(first, min(robots, first + robots_per_process)))
-        values = {**(robot or {}), "robot_ids": ids, "fleet_size": robots}
-        label = f"robot_{ids[0]}" if len(ids) == 1 else f"robots_{ids[0]}-{ids[-1]}"
-        specs.append(NodeSpec("robot", label, params.merged(params.ROBOT, values)))
-    values = {"expected_nodes": robots + (oracle is not None), "use_oracle": oracle is not None,
-              **(coordinator or {})}
+    healthy = [i for i in range(robots) if i not in faults.robots]
+    groups = [healthy[k:k + robots_per_process]
+              for k in range(0, len(healthy), robots_per_process)]
+    for ids in sorted([*groups, *([i] for i in faults.robots)]):
+        alone = ids[0] if len(ids) == 1 else None
+        values = {**(robot or {}), "robot_ids": ids, "fleet_size": robots,
+                  "kill_at_round": faults.kill.get(alone, 0)}
+        label = f"robot_{ids[0]}" if alone is not None else f"robots_{ids[0]}-{ids[-1]}"
+        specs.append(NodeSpec("robot", label, params.merged(params.ROBOT, values),
+                              delay=faults.late.get(alone, 0.0),
+                              restart=faults.restart.get(alone)))
+    values = {"expected_nodes": robots - len(faults.late) + (oracle is not None),
+              "use_oracle": oracle is not None, **(coordinator or {})}
     specs.append(NodeSpec("coordinator", "coordinator",
                           params.merged(params.COORDINATOR, values)))
     return specs
@@ -360,17 +435,20 @@ class FleetProcess:
     log_path: Path
     _log: IO[bytes] = field(repr=False)
     peak_rss_mb: float | None = None
+    rss_mb: float | None = None
 
     def sample(self) -> None:
-        """Note the peak resident memory so far (``VmHWM``) while the process lives; the
-        fleet samples every poll, so the figure survives the process's exit."""
+        """Note the peak (``VmHWM``) and current (``VmRSS``) resident memory while the
+        process lives; the fleet samples every poll, so the figures survive its exit."""
         try:
             status = Path(f"/proc/{self.popen.pid}/status").read_text()
         except OSError:
             return
-        line = next((ln for ln in status.splitlines() if ln.startswith("VmHWM:")), None)
-        if line:
-            self.peak_rss_mb = int(line.split()[1]) / 1024
+        for line in status.splitlines():
+            if line.startswith("VmHWM:"):
+                self.peak_rss_mb = int(line.split()[1]) / 1024
+            elif line.startswith("VmRSS:"):
+                self.rss_mb = int(line.split()[1]) / 1024
 
 
 def write_params_file(spec: NodeSpec, path: Path) -> Path:
@@ -458,6 +536,8 @@ class FleetSummary:
     startup_seconds: float | None
     peak_rss_mb: dict[str, float]
     run_dir: Path | None
+    killed: list[str] = field(default_factory=list)
+    restarted: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -485,6 +565,8 @@ def run_ros_experiment(
     isolation_mode: str = "auto",
     run_dir: str | Path | None = None,
     progress: TextIO | None = None,
+    faults: FaultPlan = FaultPlan(),
+    monitor: Callable[[Sequence[FleetProcess]], None] | None = None,
 ) -> FleetSummary:
     """Run ``labels`` on ``worlds`` over ROS and append the records to ``out``.
 
@@ -492,11 +574,14 @@ def run_ros_experiment(
     runs when ``milp`` is among them. ``settings`` are the ``cli.solve`` run settings
     (topology, loss, seed, max_rounds, solver, time_limit; defaults when None). ``robots``
     defaults to the largest world's agent count. ``timeout`` bounds the whole run.
-    Worlds already in ``out`` are skipped (resume).
+    Worlds already in ``out`` are skipped (resume). ``faults`` kills, restarts and delays
+    robot processes (see :class:`FaultPlan`); ``monitor`` is called with the live
+    processes every poll (about 10 Hz), e.g. to sample their memory over a long run.
 
     Returns the summary, whose ``exit_code`` is the coordinator's (0: every record
     converged, 1: some did not). Raises :class:`FleetError` when the fleet itself fails
-    (a process died, a time limit passed, bad input); ``KeyboardInterrupt`` on Ctrl-C or
+    (a process died unplanned, a time limit passed, bad input); ``KeyboardInterrupt`` on
+    Ctrl-C or
     SIGTERM. Every process is stopped before this returns or raises; the run directory
     (parameter files, one log per process) is removed on success and kept otherwise.
     """
@@ -533,7 +618,8 @@ def run_ros_experiment(
                 "log_path": str(out.with_suffix(".oracle.jsonl"))} if use_oracle else None,
         robot={"round_timeout": timing.round_timeout,
                "dropout_timeout": timing.dropout_timeout,
-               "resend_period": timing.resend_period, "inject_loss": float(inject_loss)})
+               "resend_period": timing.resend_period, "inject_loss": float(inject_loss)},
+        faults=faults)
     processes: list[FleetProcess] = []
     ok = False
     in_main = threading.current_thread() is threading.main_thread()
@@ -545,11 +631,11 @@ def run_ros_experiment(
             stack.callback(iso.close)
             env = dds_env(lease.domain_id)
             spawned = time.time()
-            for spec in specs:
-                processes.append(start_node(spec, run_dir=directory, env=env, isolation_=iso))
+            supervisor = _Supervisor(specs, processes, run_dir=directory, env=env,
+                                     isolation_=iso)
             coordinator = processes[-1]
-            code = _wait(coordinator, processes[:-1], started=started, timeout=timeout,
-                         tail=_Tail(coordinator.log_path, progress))
+            code = supervisor.wait(started=started, timeout=timeout, monitor=monitor,
+                                   tail=_Tail(coordinator.log_path, progress))
             rss = {p.spec.label: p.peak_rss_mb for p in processes if p.peak_rss_mb is not None}
             if code not in (0, 1):
                 raise FleetError(f"coordinator exited with code {code}; see "
@@ -562,7 +648,8 @@ def run_ros_experiment(
                 isolation=iso.mode, domain_id=lease.domain_id,
                 seconds=time.monotonic() - started,
                 startup_seconds=None if first is None else first - spawned,
-                peak_rss_mb=rss, run_dir=None if not keep else directory)
+                peak_rss_mb=rss, run_dir=None if not keep else directory,
+                killed=supervisor.killed, restarted=supervisor.restarted)
     finally:
         stop_processes(processes)
         if previous is not None:
@@ -573,22 +660,68 @@ def run_ros_experiment(
             progress.write(f"fleet logs kept in {directory}\n")
 
 
-def _wait(coordinator: FleetProcess, others: Sequence[FleetProcess], *, started: float,
-          timeout: float | None, tail: _Tail) -> int:
-    """The coordinator's exit code; a FleetError if another process dies first or the
-    whole run exceeds ``timeout``."""
-    while True:
-        tail.pump()
-        for proc in (coordinator, *others):
-            proc.sample()
-        code = coordinator.popen.poll()
-        if code is not None:
+class _Supervisor:
+    """Starts the fleet's processes (late ones when due) into ``processes`` and watches
+    them: a planned kill is noted and, when the plan restarts the robot, followed by a
+    fresh process; any other exit before the coordinator's is a :class:`FleetError`."""
+
+    def __init__(self, specs: Sequence[NodeSpec], processes: list[FleetProcess], *,
+                 run_dir: Path, env: Mapping[str, str], isolation_: Isolation) -> None:
+        self.processes = processes
+        self.killed: list[str] = []
+        self.restarted: list[str] = []
+        self._run_dir, self._env, self._isolation = run_dir, env, isolation_
+        self._began = time.monotonic()
+        #: (seconds after the start, process to start, whether it replaces a killed one)
+        self._due: list[tuple[float, NodeSpec, bool]] = [
+            (spec.delay, spec, False) for spec in specs if spec.delay > 0]
+        for spec in specs:
+            if spec.delay <= 0:
+                self.processes.append(self._spawn(spec))
+        self._coordinator = self.processes[-1]
+        self._watched = [p for p in self.processes if p is not self._coordinator]
+
+    def wait(self, *, started: float, timeout: float | None,
+             monitor: Callable[[Sequence[FleetProcess]], None] | None, tail: _Tail) -> int:
+        """The coordinator's exit code; a FleetError if another process dies unplanned or
+        the whole run exceeds ``timeout``."""
+        while True:
             tail.pump()
-            return code
-        for proc in others:
-            if proc.popen.poll() is not None:
-                raise FleetError(f"{proc.spec.label} exited with code {proc.popen.returncode} "
-                                 f"before the coordinator finished; see {proc.log_path}")
-        if timeout is not None and time.monotonic() - started > timeout:
-            raise FleetError(f"the fleet did not finish within {timeout} s")
-        time.sleep(0.1)
+            for proc in self.processes:
+                proc.sample()
+            if monitor is not None:
+                monitor([p for p in self.processes if p.popen.poll() is None])
+            code = self._coordinator.popen.poll()
+            if code is not None:
+                tail.pump()
+                return code
+            self._check(time.monotonic())
+            if timeout is not None and time.monotonic() - started > timeout:
+                raise FleetError(f"the fleet did not finish within {timeout} s")
+            time.sleep(0.1)
+
+    def _check(self, now: float) -> None:
+        for proc in list(self._watched):
+            code = proc.popen.poll()
+            if code is None:
+                continue
+            if not (proc.spec.planned_kill and code == -signal.SIGKILL):
+                raise FleetError(f"{proc.spec.label} exited with code {code} before the "
+                                 f"coordinator finished; see {proc.log_path}")
+            self._watched.remove(proc)
+            self.killed.append(proc.spec.label)
+            if proc.spec.restart is not None:
+                self._due.append((now - self._began + proc.spec.restart,
+                                  proc.spec.replacement(), True))
+        for entry in [e for e in self._due if e[0] <= now - self._began]:
+            self._due.remove(entry)
+            _, spec, replaces = entry
+            proc = self._spawn(spec)
+            self.processes.insert(-1, proc)  # the coordinator stays last
+            self._watched.append(proc)
+            if replaces:
+                self.restarted.append(spec.label)
+
+    def _spawn(self, spec: NodeSpec) -> FleetProcess:
+        return start_node(spec, run_dir=self._run_dir, env=self._env,
+                          isolation_=self._isolation)

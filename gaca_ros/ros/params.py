@@ -52,6 +52,8 @@ ROBOT: tuple[Param, ...] = (
     Param("inject_loss", 0.0, "Probability of dropping each received state on purpose, to "
           "exercise the resends (fault injection; 0 disables)."),
     Param("inject_seed", 0, "Seed of inject_loss (combined with the robot id)."),
+    Param("kill_at_round", 0, "Fault injection: SIGKILL this robot's whole process instead "
+          "of publishing its state of round N of a world, as a crash would (0 disables)."),
     *_LIMITS,
 )
 

@@ -10,6 +10,14 @@ publishes its result (``result.v1``) and its route as ``nav_msgs/Path`` on
 ``robot_ids`` runs several robots in one process on one executor (large fleets on one
 machine); each is its own node ``robot_<id>`` with its own subscriptions.
 
+Every received state is either used or dropped and counted by reason (the codec's, the
+synchroniser's, ``spoofed`` for a state claiming this robot's own id, ``injected``); this
+robot's own publications, echoed by the shared topic, are recognised by their text and
+skipped before decoding. ``kill_at_round`` is fault injection: the process SIGKILLs itself
+instead of publishing that round's state, as a robot crashing there would; its neighbours
+never hear round N from it, as in the simulator's ``Faults(kill=...)``
+(see ``docs/ros_reliability.md``).
+
 Robots spin on rclpy's events executor where available: every robot takes every other
 robot's state each round, and measured here it costs a sixth of the CPU per message of
 the default executor, which on a loaded machine is most of a round's latency.
@@ -18,8 +26,10 @@ the default executor, which on a loaded machine is most of a round's latency.
 from __future__ import annotations
 
 import math
+import os
+import signal
 import time
-from collections import Counter
+from collections import Counter, deque
 from contextlib import suppress
 from functools import lru_cache
 from typing import Callable, Sequence
@@ -43,6 +53,10 @@ from gaca_ros.ros.rounds import Outcome, RoundSync, RoundTiming, start_world
 LOG_THROTTLE = 5.0
 #: World ids remembered as done, so a re-delivered world is not run twice.
 DONE_MEMORY = 256
+#: Own publications remembered to recognise their echo: a round's state, its previous
+#: round's and their resends, plus the final state, with room for a slow delivery (an
+#: echo that arrives after its text was forgotten is counted as ``spoofed``).
+ECHO_MEMORY = 32
 
 
 @lru_cache(maxsize=512)
@@ -81,6 +95,7 @@ class RobotNode(Node):
         self._sync: RoundSync | None = None
         self._waiting_since: float | None = None  # world received, DDS not matched yet
         self._done: list[str] = []
+        self._echoes: deque[str] = deque(maxlen=ECHO_MEMORY)
         self._reset_counters()
 
     # -------------------------------------------------------------- callbacks
@@ -128,7 +143,7 @@ class RobotNode(Node):
 
     def _on_state(self, msg: String) -> None:
         world, sync = self._world, self._sync
-        if world is None or sync is None:
+        if world is None or sync is None or msg.data in self._echoes:
             return
         self._received += 1
         if self.params.inject_loss > 0.0 and self._inject.random() < self.params.inject_loss:
@@ -142,6 +157,9 @@ class RobotNode(Node):
             if exc.reason != "world_id":  # states of the previous world are routine
                 self._reject("state", exc)
             self._dropped[exc.reason] += 1
+            return
+        if state.sender == self.robot_id:  # not our echo (see above), so not ours at all
+            self._dropped["spoofed"] += 1
             return
         self._step(lambda now: sync.offer(state, now))
 
@@ -205,9 +223,14 @@ class RobotNode(Node):
         for message in messages:
             if message is None:
                 continue
+            if 0 < self.params.kill_at_round <= message.round:
+                self.get_logger().warning(f"world {world.world_id}: fault injection: SIGKILL "
+                                          f"instead of publishing round {message.round}")
+                os.kill(os.getpid(), signal.SIGKILL)
             text = codec.encode_state(message, n_agents=world.world.n_agents,
                                       n_tasks=world.world.n_tasks)
             self._state_pub.publish(String(data=text))
+            self._echoes.append(text)
             self._sent += 1
             self._sent_bytes += len(text)
 
@@ -223,11 +246,12 @@ class RobotNode(Node):
             mine = [route if i == self.robot_id else [] for i in range(world.n_agents)]
             route = list(refine_routes(world, mine)[self.robot_id])
         sync = self._sync
-        resends = timeouts = 0
+        resends = timeouts = catch_ups = 0
         lost: tuple[int, ...] = ()
         if sync is not None:
             resends, timeouts = sync.counters.resends, sync.counters.timeouts
-            lost = tuple(sorted(sync.counters.lost_peers))
+            catch_ups = sync.counters.catch_ups
+            lost = tuple(sorted(sync.lost))
         result = ResultMessage(
             world_id=world_msg.world_id, robot=self.robot_id, route=tuple(route),
             iterations=outcome.iterations, rounds=outcome.rounds, converged=outcome.converged,
@@ -236,7 +260,8 @@ class RobotNode(Node):
             reason=outcome.reason, seconds=time.monotonic() - self._started,
             counters=Counters(sent=self._sent, sent_bytes=self._sent_bytes,
                               received=self._received, resends=resends, timeouts=timeouts,
-                              lost_peers=lost, dropped=self._drop_counts()))
+                              catch_ups=catch_ups, lost_peers=lost,
+                              dropped=self._drop_counts()))
         self._result_pub.publish(String(data=codec.encode_result(result,
                                                                  n_tasks=world.n_tasks)))
         self._route_pub.publish(self._path(route))

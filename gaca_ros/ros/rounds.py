@@ -13,6 +13,26 @@ all of its later rounds. A round that is still incomplete after ``round_timeout`
 with what it has (counted in ``timeouts``); a neighbour silent for ``dropout_timeout`` is
 *lost* and no longer waited for until it is heard again (listed in ``lost_peers``).
 
+Dropouts, restarts and late joins
+---------------------------------
+A robot does not count as converged after a round in which a neighbour it believes owns a
+task was not heard (timed out or lost; the simulator's rule for dead robots), so the fleet
+cannot stop on an allocation that leaves tasks with a robot that is gone; the allocator
+itself notices the silence and releases them (GACA tombstones a neighbour silent for
+``lost_after`` rounds). In a round every neighbour completes this changes nothing.
+
+A robot that finds a neighbour two or more rounds ahead of it has been left behind - it
+was restarted, started late, or was silent long enough to be given up - and *catches up*:
+it ends its current round with what it has and begins the neighbours' round, as a robot
+restarted in the simulator joins the round the others are in (counted in ``catch_ups``,
+as is a robot whose first round is already the neighbours' later one).
+Neighbours two rounds apart never happen otherwise: a robot only gets ahead by completing
+a round without the other's state. Rounds it skipped count as not converged in the
+handshake, which can only delay a decision. A decision the fleet took without it - for a
+round it skipped, or announced by a neighbour two or more rounds ahead (it joined after
+the others had stopped) - ends its run unconverged, with a reason, rather than adopting
+an allocation it took no part in.
+
 Termination handshake
 ---------------------
 The simulator stops after the first round ``k*`` after which *every* agent's
@@ -78,6 +98,7 @@ class SyncCounters:
 
     resends: int = 0
     timeouts: int = 0
+    catch_ups: int = 0
     lost_peers: set[int] = field(default_factory=set)
     dropped: Counter[str] = field(default_factory=Counter)
 
@@ -87,7 +108,8 @@ class SimulatedLoss:
 
     The simulator uses one generator for the whole team: each round, agent by agent in id
     order, one uniform draw per neighbour (sorted). Every robot replays that stream and
-    keeps its own slice, so a lossy ROS run drops the very messages the simulator drops.
+    keeps its own slice, so a lossy ROS run drops the very messages the simulator drops
+    (as long as no robot drops out or catches up: the simulator draws only for live robots).
     """
 
     def __init__(self, adj: Adjacency, agent_id: int, loss: float, seed: int) -> None:
@@ -131,7 +153,9 @@ class RoundSync:
         self._sent: dict[int, StateMessage] = {}
         self._ball: dict[int, list[bool]] = {}
         self._snapshots: dict[int, tuple[tuple[int, ...], tuple[int, ...]]] = {}
-        self._stop_at: tuple[int, bool | None] | None = None
+        #: the fleet's decision from a neighbour's final state: (stop, converged, its round)
+        self._stop_at: tuple[int, bool, int] | None = None
+        self._latest = 0  # the latest round a running neighbour was heard in
         self._final: StateMessage | None = None
         self._started = self._round_started = self._progress = self._final_sent = now
 
@@ -141,12 +165,22 @@ class RoundSync:
     def finished(self) -> bool:
         return self.outcome is not None
 
+    @property
+    def lost(self) -> frozenset[int]:
+        """Neighbours lost now (silent, not heard again); ``counters.lost_peers`` also keeps
+        those that came back."""
+        return frozenset(self._lost)
+
     def start(self, now: float) -> list[StateMessage]:
-        """Record the state before round 1 and, unless that already ends the run, begin it."""
-        self._record(0)
+        """Record the state before round 1 and, unless that already ends the run, begin it -
+        or begin the neighbours' round straight away when they are already past round 1
+        (a restarted or late robot, see the module docstring)."""
+        self._record(0, set(self.neighbours))
         if self.finished:
             return []
-        return self._begin(1, now) + self._advance(now)
+        if self._latest > 1:
+            self.counters.catch_ups += 1
+        return self._begin(max(1, self._latest), now) + self._advance(now)
 
     def offer(self, msg: StateMessage, now: float) -> list[StateMessage]:
         """Take one decoded state of this world from the transport."""
@@ -166,7 +200,7 @@ class RoundSync:
         if msg.final:
             self._finals[sender] = msg
             if msg.stop is not None and self._stop_at is None:
-                self._stop_at = (msg.stop, bool(msg.converged))
+                self._stop_at = (msg.stop, bool(msg.converged), msg.round)
             if msg.round >= self.round:
                 self._inbox.setdefault(msg.round, {})[sender] = msg
             return self._advance(now)
@@ -181,6 +215,7 @@ class RoundSync:
             self.counters.dropped["duplicate"] += 1
             return []
         slot[sender] = msg
+        self._latest = max(self._latest, msg.round)
         return self._advance(now)
 
     def tick(self, now: float) -> list[StateMessage]:
@@ -229,7 +264,10 @@ class RoundSync:
         return [msg]
 
     def _ball_value(self, m: int, d: int) -> bool:
-        return m >= 0 and self._ball[m][d]
+        """Whether everyone within ``d`` hops had converged after round ``m``; False for a
+        round this robot skipped (it joined late) and so cannot vouch for."""
+        entry = self._ball.get(m)
+        return entry is not None and len(entry) > d and entry[d]
 
     def _live(self) -> list[int]:
         """Neighbours whose state this round still needs: not lost, not stopped."""
@@ -238,19 +276,32 @@ class RoundSync:
     def _advance(self, now: float) -> list[StateMessage]:
         out: list[StateMessage] = []
         while not self.finished:
-            if self._stop_at is not None and self._stop_at[0] in self._snapshots:
-                iterations, converged = self._stop_at
-                reason = None if converged else f"no convergence within {iterations} rounds"
-                self._finish(iterations, converged, reason, decided=True)
+            if self._stop_at is not None:
+                iterations, converged, at = self._stop_at
+                if iterations in self._snapshots:
+                    reason = None if converged else f"no convergence within {iterations} rounds"
+                    self._finish(iterations, converged, reason, decided=True)
+                    break
+                if iterations < self.round or at >= self.round + 2:  # left behind
+                    self._finish(None, False, f"the fleet stopped at round {iterations} "
+                                 "without this robot", decided=False)
+                    break
+            if self.round == 0:
                 break
+            if self._latest >= self.round + 2:  # left behind: catch up (module docstring)
+                self.counters.catch_ups += 1
+                out.extend(self._complete(now, timed_out=True, next_round=self._latest))
+                continue
             inbox = self._inbox.get(self.round, {})
-            if self.round == 0 or any(n not in inbox for n in self._live()):
+            if any(n not in inbox for n in self._live()):
                 break
             out.extend(self._complete(now, timed_out=False))
         return out
 
-    def _complete(self, now: float, *, timed_out: bool) -> list[StateMessage]:
-        """End the current round with what it has, then begin the next unless stopped."""
+    def _complete(self, now: float, *, timed_out: bool,
+                  next_round: int | None = None) -> list[StateMessage]:
+        """End the current round with what it has, then begin the next (``next_round``
+        when catching up) unless stopped."""
         r = self.round
         heard = self._inbox.pop(r, {})
         missing = [n for n in self._live() if n not in heard]
@@ -265,29 +316,34 @@ class RoundSync:
             states = {n: s for n, kept in zip(self.neighbours, keep)
                       if kept and (s := states.get(n)) is not None}
         self.allocator.incoming_states([states[n] for n in sorted(states)])
-        self._record(r)
+        self._record(r, {*heard, *self._finals})
         if self.finished:
             return []
-        return self._begin(r + 1, now)
+        for skipped in range(r + 1, next_round or r + 1):
+            self._inbox.pop(skipped, None)
+        return self._begin(next_round or r + 1, now)
 
     def _widen(self, r: int, heard: Mapping[int, StateMessage], incomplete: bool) -> bool:
         """Fold the neighbours' ``conv`` of round ``r`` into the ball; True once decided."""
         for d in range(self.depth):
             m = r - 1 - d
-            if m < 0:
-                continue
-            value = self._ball[m][d] and not incomplete and all(s.conv[d] for s in heard.values())
-            self._ball[m].append(value)
+            entry = self._ball.get(m)
+            if entry is None or len(entry) != d + 1:
+                continue  # before round 0, or a round skipped while catching up
+            entry.append(entry[d] and not incomplete and all(s.conv[d] for s in heard.values()))
             if d + 1 == self.depth and self._decide(m):
                 return True
         return False
 
-    def _record(self, r: int) -> None:
-        """After round ``r`` (0: before the first): snapshot the result, start its ball."""
+    def _record(self, r: int, present: set[int]) -> None:
+        """After round ``r`` (0: before the first): snapshot the result, start its ball.
+        Holding a task for a neighbour not ``present`` in the round is not convergence
+        (module docstring)."""
         agent = self.allocator
-        self._snapshots[r] = (tuple(int(t) for t in agent.route()),
-                              tuple(int(o) for o in agent.believed_owners()))
-        self._ball[r] = [bool(agent.converged())]
+        owners = tuple(int(o) for o in agent.believed_owners())
+        self._snapshots[r] = (tuple(int(t) for t in agent.route()), owners)
+        absent = set(self.neighbours) - present
+        self._ball[r] = [bool(agent.converged()) and absent.isdisjoint(owners)]
         if self.depth == 0:
             self._decide(r)
 
@@ -303,8 +359,10 @@ class RoundSync:
                 decided: bool) -> None:
         """Stop. ``decided``: the fleet-wide decision (every robot stops at ``iterations``);
         otherwise this robot leaves on its own and reports its latest snapshot."""
-        key = iterations if decided and iterations in self._snapshots else max(self._snapshots)
-        route, owners = self._snapshots[key]
+        if decided and iterations in self._snapshots:
+            route, owners = self._snapshots[iterations]
+        else:  # nothing before start(): a world superseded while DDS was still matching
+            route, owners = self._snapshots[max(self._snapshots)] if self._snapshots else ((), ())
         self.outcome = Outcome(iterations, self.round, converged, route, owners, reason)
         last = self._sent.get(self.round)
         if last is not None:

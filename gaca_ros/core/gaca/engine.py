@@ -8,7 +8,6 @@ computed itself.
 
 from __future__ import annotations
 
-import weakref
 from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, Callable, Hashable, Mapping, TypeVar
@@ -26,14 +25,16 @@ T = TypeVar("T")
 #: Entries kept per world; a run touches a handful per iteration.
 MEMO_SIZE = 256
 
-_MEMO: "weakref.WeakKeyDictionary[World, OrderedDict[Hashable, Any]]" = (
-    weakref.WeakKeyDictionary())
+#: Attribute of a World that holds its memo. The memo lives on the world rather than in a
+#: weak-keyed table because its values (candidate tables) refer to the world: as values of
+#: a global table they would keep every world ever run alive.
+_MEMO_ATTRIBUTE = "_gaca_memo"
 
 
 def _memo(world: World, key: Hashable, compute: Callable[[], T]) -> T:
-    cache = _MEMO.get(world)
+    cache: OrderedDict[Hashable, Any] | None = world.__dict__.get(_MEMO_ATTRIBUTE)
     if cache is None:
-        cache = _MEMO[world] = OrderedDict()
+        cache = world.__dict__[_MEMO_ATTRIBUTE] = OrderedDict()
     if key in cache:
         cache.move_to_end(key)
         return cache[key]
