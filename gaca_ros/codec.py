@@ -727,6 +727,13 @@ def decode_world(text: str | bytes, **limits: int) -> WorldMessage:
     return default_codec().decode_world(text, **limits)
 
 
+def decode_world_within(text: str | bytes, limits: Any) -> WorldMessage:
+    """:func:`decode_world` under a node's size limits: ``limits`` has ``max_agents``,
+    ``max_tasks`` and ``max_message_bytes`` (the parameters every world reader declares)."""
+    return decode_world(text, max_agents=limits.max_agents, max_tasks=limits.max_tasks,
+                        max_bytes=limits.max_message_bytes)
+
+
 def encode_state(msg: StateMessage, *, n_agents: int, n_tasks: int) -> str:
     return default_codec().encode_state(msg, n_agents=n_agents, n_tasks=n_tasks)
 

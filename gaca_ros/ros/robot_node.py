@@ -102,9 +102,7 @@ class RobotNode(Node):
 
     def _on_world(self, msg: String) -> None:
         try:
-            world_msg = codec.decode_world(msg.data, max_agents=self.params.max_agents,
-                                           max_tasks=self.params.max_tasks,
-                                           max_bytes=self.params.max_message_bytes)
+            world_msg = codec.decode_world_within(msg.data, self.params)
         except CodecError as exc:
             self._reject("world", exc)
             return
