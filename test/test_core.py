@@ -119,7 +119,7 @@ def test_solve_prints_the_contract_line(tmp_path, capsys):
     ("{oops", "not valid JSON"),
 ])
 def test_solve_rejects_bad_input_with_exit_2_and_no_output(tmp_path, capsys, content,
-                                                            message):
+                                                           message):
     path = tmp_path / "bad.json"
     path.write_text(content)
     assert main(["solve", str(path)]) == 2

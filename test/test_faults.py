@@ -126,7 +126,7 @@ def test_random_fault_schedules_never_lose_a_task(run, seed, data):
     topology = data.draw(st.sampled_from(["full", "line", "ring", "star"]))
     loss = data.draw(st.sampled_from([0.0, 0.1, 0.3]))
     result = run(world, faults=Faults(kill=kill, restart=restart),
-                      topology=topology, loss=loss, seed=seed)
+                 topology=topology, loss=loss, seed=seed)
     if result.reason and "cannot reach each other" in result.reason:
         assert not result.converged  # the dead split the survivors: said, not hidden
         return

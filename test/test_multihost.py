@@ -30,7 +30,8 @@ from gaca_ros.core.metrics import allocation_problems
 from gaca_ros.core.simulator import simulate
 from gaca_ros.core.world import World, dump_worlds
 from gaca_ros.records import Record, read_records
-from gaca_ros.ros.fleet import DomainLease, FleetProcess, fleet_nodes, stop_processes
+from gaca_ros.ros.fleet import (MULTICAST_ROUTE, DomainLease, FleetProcess, fleet_nodes,
+                                stop_processes)
 from gaca_ros.ros.netns import (SUBNET, Host, Lan, LanUnavailable, lan_env, start_fleet,
                                 wait_for_coordinator)
 
@@ -124,7 +125,8 @@ def test_hosts_talk_ip_over_their_own_links_only(lan):
         assert lan.host_addresses(host) == [f"{host.address}/24", "127.0.0.1/8"]
         for destination in lan.routes(host):  # "default" would fail to parse
             network = ipaddress.ip_network(destination)
-            assert network.subnet_of(SUBNET) or network.subnet_of(loopback), destination
+            local = network.subnet_of(SUBNET) or network.subnet_of(loopback)
+            assert local or destination == MULTICAST_ROUTE, destination  # (that one: lo)
     h0, h1, h2 = lan.hosts
     before = lan.counters(h1)
     assert udp_arrives(h0, h1) and udp_arrives(h2, h1)

@@ -89,9 +89,10 @@ def test_robots_coordinator_and_oracle_allocate_like_the_simulator(
     robots = add(executor, *(RobotNode(i, context=ros_context) for i in range(3)))
     add(executor, OracleNode(context=ros_context, parameter_overrides=overrides(
         log_path=str(tmp_path / "oracle.jsonl"), nice=0)))
-    coordinator, = add(executor, CoordinatorNode(context=ros_context, parameter_overrides=overrides(
-        worlds_file=str(tmp_path / "worlds.json"), out=str(tmp_path / "r.jsonl"),
-        algorithms=algorithm, summary_path=str(tmp_path / "summary.json"))))
+    coordinator, = add(executor, CoordinatorNode(
+        context=ros_context, parameter_overrides=overrides(
+            worlds_file=str(tmp_path / "worlds.json"), out=str(tmp_path / "r.jsonl"),
+            algorithms=algorithm, summary_path=str(tmp_path / "summary.json"))))
     spin_until(executor, coordinator.done.done)
     assert coordinator.exit_code == 0
     records = read_records(tmp_path / "r.jsonl")
@@ -207,9 +208,11 @@ def test_oracle_solves_each_requested_world_once_and_logs_it(executor, ros_conte
 
 def test_coordinator_records_missing_robots_as_a_failed_world(executor, ros_context, tmp_path):
     (tmp_path / "w.json").write_text(dump_worlds([random_world(2, 3, seed=0, name="nobody")]))
-    coordinator, = add(executor, CoordinatorNode(context=ros_context, parameter_overrides=overrides(
-        worlds_file=str(tmp_path / "w.json"), out=str(tmp_path / "r.jsonl"),
-        algorithms="cbba", use_oracle=False, startup_timeout=0.1, world_timeout=0.5)))
+    coordinator, = add(executor, CoordinatorNode(
+        context=ros_context, parameter_overrides=overrides(
+            worlds_file=str(tmp_path / "w.json"), out=str(tmp_path / "r.jsonl"),
+            algorithms="cbba", use_oracle=False, startup_timeout=0.1,
+            world_timeout=0.5)))
     spin_until(executor, coordinator.done.done)
     assert coordinator.exit_code == 1
     record, = read_records(tmp_path / "r.jsonl")

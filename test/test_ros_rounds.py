@@ -38,7 +38,7 @@ class Bus:
         rng = random.Random(self.seed)
         n = self.world.world.n_agents
         robots = [None if i in self.dead else start_world(self.world, i, now=0.0,
-                                                           timing=TIMING) for i in range(n)]
+                                                          timing=TIMING) for i in range(n)]
         live = [r for r in robots if isinstance(r, RoundSync)]
         if len(live) < len(robots) - len(self.dead):
             return robots  # start_world refused the world

@@ -58,7 +58,9 @@ LOCK_DIR = Path(tempfile.gettempdir()) / "gaca_ros-domains"
 GRACE = (5.0, 3.0)
 
 _CLONE_NEWNET = 0x40000000
-_SIOCGIFFLAGS, _SIOCSIFFLAGS, _IFF_UP = 0x8913, 0x8914, 0x1
+_SIOCGIFFLAGS, _SIOCSIFFLAGS, _IFF_UP, _IFF_MULTICAST = 0x8913, 0x8914, 0x1, 0x1000
+#: IPv4 multicast, routed through the fleet namespace's loopback for DDS discovery.
+MULTICAST_ROUTE = "224.0.0.0/4"
 _PR_SET_PDEATHSIG = 1
 
 
@@ -119,10 +121,23 @@ def _check(ret: int, what: str) -> None:
 
 
 def _loopback_up() -> None:
+    """Bring the namespace's loopback up with multicast, and route multicast through it.
+
+    DDS participant discovery is multicast. Without it on loopback, Fast DDS falls back to
+    unicast announcements to the first few participant ids only (and to shared memory,
+    which crosses namespaces and, measured with 22 processes here, left some robots
+    undiscovered by others for whole runs). The route goes through ``ip`` when present;
+    without it discovery keeps the unicast fallback.
+    """
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         request = struct.pack("16sH22x", b"lo", 0)
         flags = struct.unpack("16sH22x", fcntl.ioctl(sock, _SIOCGIFFLAGS, request))[1]
-        fcntl.ioctl(sock, _SIOCSIFFLAGS, struct.pack("16sH22x", b"lo", flags | _IFF_UP))
+        fcntl.ioctl(sock, _SIOCSIFFLAGS,
+                    struct.pack("16sH22x", b"lo", flags | _IFF_UP | _IFF_MULTICAST))
+    ip = shutil.which("ip")
+    if ip is not None:  # a child of this thread runs in its namespace
+        subprocess.run([ip, "route", "add", MULTICAST_ROUTE, "dev", "lo"], check=False,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 
 def new_netns() -> int:

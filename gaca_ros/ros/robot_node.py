@@ -306,14 +306,29 @@ def make_robots(**node_kwargs) -> list[RobotNode]:
 
     ``node_kwargs`` go to every node (e.g. ``context=`` for tests with private contexts).
     """
-    first = RobotNode(**node_kwargs)
-    ids = first.params.robot_ids
+    ids = _robot_ids(**node_kwargs)
     if not ids:
-        return [first]
-    first.destroy_node()
+        return [RobotNode(**node_kwargs)]
     if len(set(ids)) != len(ids):
         raise ValueError(f"robot_ids {ids} repeats an id")
     return [RobotNode(robot_id, **node_kwargs) for robot_id in ids]
+
+
+def _robot_ids(**node_kwargs) -> list[int]:
+    """The ``robot_ids`` parameter, read by a probe node that owns no DDS endpoint.
+
+    A RobotNode cannot serve as the probe: measured with 20 robot processes, destroying a
+    node's state and world readers and creating the same readers again in the same
+    participant left the new ones deaf for the whole run in about half the runs.
+    """
+    overrides = [*node_kwargs.get("parameter_overrides", ()),
+                 Parameter("start_type_description_service", value=False)]
+    probe = Node("robot_ids_probe", **{**node_kwargs, "parameter_overrides": overrides},
+                 start_parameter_services=False, enable_rosout=False)
+    try:
+        return params.declare(probe, [p for p in params.ROBOT if p.name == "robot_ids"]).robot_ids
+    finally:
+        probe.destroy_node()
 
 
 def make_executor(**kwargs) -> Executor:
