@@ -652,14 +652,20 @@ class Codec:
                              "lost_peers": list(c.lost_peers), "dropped": dict(c.dropped)}}
         return self._encode("result", data, _Ctx(tasks=n_tasks))
 
+    def _decode_for_world(self, kind: str, text: str | bytes, worlds: Mapping[str, World],
+                          max_bytes: int) -> tuple[dict[str, Any], World]:
+        """A message about one of ``worlds`` (by its ``world_id``), checked against that
+        world's sizes; a message about any other world is refused as ``world_id``."""
+        data = self._parse(kind, text, max_bytes)
+        world = worlds.get(data.get("world_id"))  # type: ignore[arg-type]
+        if world is None:
+            raise CodecError("world_id", f"{kind} of unknown world {data.get('world_id')!r}")
+        return self._check(kind, data, _Ctx(agents=world.n_agents, tasks=world.n_tasks)), world
+
     def decode_result(self, text: str | bytes, *, worlds: Mapping[str, World],
                       max_bytes: int = DEFAULT_MAX_BYTES) -> ResultMessage:
         """Decode a result of one of ``worlds`` (by world id); others are ``world_id``."""
-        data = self._parse("result", text, max_bytes)
-        world = worlds.get(data.get("world_id"))  # type: ignore[arg-type]
-        if world is None:
-            raise CodecError("world_id", f"result of unknown world {data.get('world_id')!r}")
-        d = self._check("result", data, _Ctx(agents=world.n_agents, tasks=world.n_tasks))
+        d, world = self._decode_for_world("result", text, worlds, max_bytes)
         if not d["robot"] < world.n_agents:
             raise CodecError("sender", f"robot {d['robot']} outside 0..{world.n_agents - 1}")
         if d["route"] and (min(d["route"]) < 0 or max(d["route"]) >= world.n_tasks):
@@ -688,11 +694,7 @@ class Codec:
 
     def decode_oracle(self, text: str | bytes, *, worlds: Mapping[str, World],
                       max_bytes: int = DEFAULT_MAX_BYTES) -> OracleMessage:
-        data = self._parse("oracle", text, max_bytes)
-        world = worlds.get(data.get("world_id"))  # type: ignore[arg-type]
-        if world is None:
-            raise CodecError("world_id", f"answer for unknown world {data.get('world_id')!r}")
-        d = self._check("oracle", data, _Ctx(agents=world.n_agents, tasks=world.n_tasks))
+        d, world = self._decode_for_world("oracle", text, worlds, max_bytes)
         routes = tuple(tuple(r) for r in d["routes"])
         if d["cost"] is not None and len(routes) != world.n_agents:
             raise CodecError("length", f"routes: {len(routes)} routes for "
