@@ -9,6 +9,8 @@
     dropout_timeout: 6.0
     resend_period: 0.2
     inject_loss: 0.0
+    inject_delay: 0.0
+    inject_delay_seconds: 0.5
     inject_seed: 0
     kill_at_round: 0
     max_agents: 1000

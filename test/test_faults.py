@@ -114,6 +114,24 @@ def test_loss_on_many_worlds_always_ends_conflict_free(run, loss, topology):
         assert_sound(run(world, loss=loss, topology=topology, seed=k), world)
 
 
+@pytest.mark.parametrize("topology", ["full", "ring"])
+def test_late_out_of_order_messages_still_end_conflict_free(run, topology):
+    slower = 0
+    for k in range(8):
+        world = random_world(5 + k, seed=31, index=k)
+        clean = run(world, topology=topology)
+        late = run(world, topology=topology, delay=0.3, loss=0.1, seed=k)
+        assert_sound(late, world)
+        slower += late.iterations > clean.iterations
+    assert slower >= 4  # the delays really happened
+
+
+def test_delay_and_loss_are_probabilities():
+    for bad in ({"delay": 1.0}, {"delay": -0.1}, {"loss": 1.0}):
+        with pytest.raises(ValueError, match="must be in"):
+            simulate(WORLD, "gaca", **bad)
+
+
 @settings(max_examples=25, deadline=None)
 @given(seed=st.integers(0, 10**6), data=st.data())
 def test_random_fault_schedules_never_lose_a_task(run, seed, data):

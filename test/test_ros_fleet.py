@@ -101,6 +101,16 @@ def test_injected_loss_is_recovered_by_resends(tmp_path):
     assert record.extra["ros"]["resends"] > 0
 
 
+def test_late_reordered_states_leave_the_allocation_unchanged(tmp_path):
+    worlds = [random_world(4, 8, seed=7, name="late")]
+    out = tmp_path / "r.jsonl"
+    summary = run_ros_experiment(worlds, ["gaca"], out, settings=run_settings(delay=0.3),
+                                 robots_per_process=4, timeout=HANG_GUARD)
+    record, = read_records(out)
+    sim = simulate(worlds[0], "gaca")
+    assert summary.ok and (record.routes, record.iterations) == (sim.routes, sim.iterations)
+
+
 # ---------------------------------------------------------------- teardown
 
 def start_hanging_fleet(tmp_path: Path) -> tuple[subprocess.Popen, Path]:

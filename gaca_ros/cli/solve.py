@@ -33,6 +33,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="communication graph when a world has no 'comm' (default: full)")
     p.add_argument("--loss", type=float, default=0.0, metavar="P",
                    help="per-message drop probability in [0, 1) (default: 0)")
+    p.add_argument("--delay", type=float, default=0.0, metavar="P",
+                   help="probability in [0, 1) that a message arrives one round late, out of "
+                   "order (default: 0; over ROS: held back inject_delay_seconds)")
     p.add_argument("--seed", type=int, default=0, help="seed for injected faults (default: 0)")
     p.add_argument("--max-rounds", type=int, default=None,
                    help="round cap before a run is reported as not converged")
@@ -65,20 +68,27 @@ def solve_world(world: World, algorithm: str, args: argparse.Namespace) -> RunRe
         from gaca_ros.oracle import solve_optimal
 
         return solve_optimal(world, solver=args.solver, time_limit=args.time_limit).as_run()
-    if not 0.0 <= args.loss < 1.0:
-        raise ValueError("--loss must be in [0, 1)")
+    check_probabilities(args)
     result = simulate(world, algorithm, options=algorithm_options(algorithm, args),
                       topology=args.topology, loss=args.loss, seed=args.seed,
-                      max_rounds=args.max_rounds, refine=args.refine)
+                      max_rounds=args.max_rounds, refine=args.refine, delay=args.delay)
     if algorithm == "cbba":
         result.extra["cbba_score"] = args.cbba_score
+    if args.delay > 0.0:
+        result.extra["delay"] = args.delay
     return result
+
+
+def check_probabilities(args: argparse.Namespace) -> None:
+    """``--loss`` and ``--delay`` are probabilities in [0, 1): at 1 nothing would arrive."""
+    for name in ("loss", "delay"):
+        if not 0.0 <= getattr(args, name) < 1.0:
+            raise ValueError(f"--{name} must be in [0, 1)")
 
 
 def run(args: argparse.Namespace) -> int:
     worlds = load_worlds(args.worlds)  # all or nothing: nothing printed on bad input
-    if not 0.0 <= args.loss < 1.0:
-        raise ValueError("--loss must be in [0, 1)")
+    check_probabilities(args)
     failed = 0
     for world in worlds:
         result = solve_world(world, args.algorithm, args)

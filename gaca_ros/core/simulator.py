@@ -103,14 +103,20 @@ def simulate(
     refine: bool = False,
     faults: Faults | None = None,
     observer: RoundObserver | None = None,
+    delay: float = 0.0,
 ) -> RunResult:
     """Run ``algorithm`` on ``world`` to convergence over synchronous rounds.
 
     With ``faults`` the run does not stop before the last scheduled fault has happened,
-    and convergence is judged over the robots still running.
+    and convergence is judged over the robots still running. ``loss`` drops each message
+    with that probability; ``delay`` holds each message that is not lost back by one round
+    with that probability, delivering it after the next round's fresh states (late and out
+    of order). Both draw from one generator seeded by ``seed``; ``delay`` draws only when
+    positive, so lossy runs without it stay as they were.
     """
-    if not 0.0 <= loss < 1.0:
-        raise ValueError("loss must be in [0, 1)")
+    for name, value in (("loss", loss), ("delay", delay)):
+        if not 0.0 <= value < 1.0:
+            raise ValueError(f"{name} must be in [0, 1)")
     started = time.perf_counter()
     faults = faults or Faults()
     adj = world_adjacency(world, topology)
@@ -128,6 +134,7 @@ def simulate(
 
     agents = [fresh(i) for i in range(world.n_agents)]
     rounds = 0
+    late: dict[int, list[AgentState]] = {}  # receiver -> states held back one round
 
     def running() -> list[Allocator]:
         return [a for a in agents if faults.alive(a.agent_id, rounds)]
@@ -148,13 +155,19 @@ def simulate(
         for agent in live:
             agent.local_step()
         states = {agent.agent_id: agent.outgoing_state() for agent in live}
+        held_back, late = late, {}
         for agent in live:
             heard = [k for k in sorted(adj[agent.agent_id]) if k in states
                      and faults.link_up(agent.agent_id, k, rounds)]
             if loss > 0.0:
                 keep = rng.random(len(heard)) >= loss
                 heard = [k for k, kept in zip(heard, keep) if kept]
-            agent.incoming_states([states[k] for k in heard])
+            if delay > 0.0:
+                slow = rng.random(len(heard)) < delay
+                late[agent.agent_id] = [states[k] for k, s in zip(heard, slow) if s]
+                heard = [k for k, s in zip(heard, slow) if not s]
+            agent.incoming_states([states[k] for k in heard] +
+                                  held_back.get(agent.agent_id, []))
         if observer is not None:
             observer(rounds, agents, list(states.values()))
     return _finish(world, algorithm, agents, running(), rounds, cap, started, refine, adj)

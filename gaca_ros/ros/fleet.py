@@ -633,7 +633,8 @@ def run_ros_experiment(
                 "log_path": str(out.with_suffix(".oracle.jsonl"))} if use_oracle else None,
         robot={"round_timeout": timing.round_timeout,
                "dropout_timeout": timing.dropout_timeout,
-               "resend_period": timing.resend_period, "inject_loss": float(inject_loss)},
+               "resend_period": timing.resend_period, "inject_loss": float(inject_loss),
+               "inject_delay": float(settings.delay)},
         faults=faults)
     processes: list[FleetProcess] = []
     ok = False

@@ -51,7 +51,10 @@ ROBOT: tuple[Param, ...] = (
           "current and previous state are published again."),
     Param("inject_loss", 0.0, "Probability of dropping each received state on purpose, to "
           "exercise the resends (fault injection; 0 disables)."),
-    Param("inject_seed", 0, "Seed of inject_loss (combined with the robot id)."),
+    Param("inject_delay", 0.0, "Probability of holding each received state back for "
+          "inject_delay_seconds, so it arrives late and out of order (fault injection)."),
+    Param("inject_delay_seconds", 0.5, "How long inject_delay holds a state back."),
+    Param("inject_seed", 0, "Seed of inject_loss and inject_delay (with the robot id)."),
     Param("kill_at_round", 0, "Fault injection: SIGKILL this robot's whole process instead "
           "of publishing its state of round N of a world, as a crash would (0 disables)."),
     *_LIMITS,

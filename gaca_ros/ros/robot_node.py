@@ -96,6 +96,8 @@ class RobotNode(Node):
         self._waiting_since: float | None = None  # world received, DDS not matched yet
         self._done: list[str] = []
         self._echoes: deque[str] = deque(maxlen=ECHO_MEMORY)
+        #: States held back by ``inject_delay``: (due time, text), in arrival order.
+        self._delayed: deque[tuple[float, str]] = deque()
         self._reset_counters()
 
     # -------------------------------------------------------------- callbacks
@@ -147,8 +149,19 @@ class RobotNode(Node):
         if self.params.inject_loss > 0.0 and self._inject.random() < self.params.inject_loss:
             self._dropped["injected"] += 1
             return
+        if self.params.inject_delay > 0.0 and self._inject.random() < self.params.inject_delay:
+            self._delayed.append((time.monotonic() + self.params.inject_delay_seconds,
+                                  msg.data))
+            return
+        self._take_state(msg.data)
+
+    def _take_state(self, text: str) -> None:
+        """Decode one received state of the current world and hand it to the rounds."""
+        world, sync = self._world, self._sync
+        if world is None or sync is None:
+            return
         try:
-            state = _decode_state(msg.data, world.world_id, world.algorithm,
+            state = _decode_state(text, world.world_id, world.algorithm,
                                   world.world.n_agents, world.world.n_tasks,
                                   self.params.max_message_bytes)
         except CodecError as exc:
@@ -162,6 +175,9 @@ class RobotNode(Node):
         self._step(lambda now: sync.offer(state, now))
 
     def _on_tick(self) -> None:
+        now = time.monotonic()
+        while self._delayed and self._delayed[0][0] <= now:  # injected delay is over
+            self._take_state(self._delayed.popleft()[1])
         if self._waiting_since is not None:
             self._start_when_matched(time.monotonic())
         elif self._sync is not None:
