@@ -19,6 +19,7 @@ import subprocess
 import sys
 import textwrap
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Mapping, Sequence
@@ -32,8 +33,7 @@ from gaca_ros.core.world import World, dump_worlds
 from gaca_ros.records import Record, read_records
 from gaca_ros.ros.fleet import (MULTICAST_ROUTE, DomainLease, FleetProcess, fleet_nodes,
                                 stop_processes)
-from gaca_ros.ros.netns import (SUBNET, Host, Lan, LanUnavailable, lan_env, start_fleet,
-                                wait_for_coordinator)
+from gaca_ros.ros.netns import SUBNET, Host, Lan, LanUnavailable, lan_env, start_fleet
 
 #: Seconds any fleet run may take before it counts as hung.
 HANG_GUARD = 60.0
@@ -215,11 +215,12 @@ def run_on_lan(lan: Lan, worlds: Sequence[World], run_dir: Path, *, env: Mapping
     before = sum(lan.counters(h).rx_bytes for h in lan.hosts)
     processes: list[FleetProcess] = []
     try:
-        start_fleet(specs, placement, run_dir=run_dir, env=env, processes=processes)
+        supervisor = start_fleet(specs, placement, run_dir=run_dir, env=env,
+                                 processes=processes)
         if cut is not None:
             cut.start()
         try:
-            code = wait_for_coordinator(processes, timeout=HANG_GUARD)
+            code = supervisor.wait(started=time.monotonic(), timeout=HANG_GUARD)
         finally:
             if cut is not None:
                 cut.finish()

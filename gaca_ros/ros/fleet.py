@@ -647,11 +647,11 @@ def run_ros_experiment(
             stack.callback(iso.close)
             env = dds_env(lease.domain_id)
             spawned = time.time()
-            supervisor = _Supervisor(specs, processes, run_dir=directory, env=env,
-                                     isolation_=iso)
+            supervisor = Supervisor(specs, processes, run_dir=directory, env=env,
+                                    placement=lambda spec: iso)
             coordinator = processes[-1]
             code = supervisor.wait(started=started, timeout=timeout, monitor=monitor,
-                                   tail=_Tail(coordinator.log_path, progress))
+                                   progress=progress)
             rss = {p.spec.label: p.peak_rss_mb for p in processes if p.peak_rss_mb is not None}
             if code not in (0, 1):
                 raise FleetError(f"coordinator exited with code {code}; see "
@@ -676,17 +676,24 @@ def run_ros_experiment(
             progress.write(f"fleet logs kept in {directory}\n")
 
 
-class _Supervisor:
+class Supervisor:
     """Starts the fleet's processes (late ones when due) into ``processes`` and watches
     them: a planned kill is noted and, when the plan restarts the robot, followed by a
-    fresh process; any other exit before the coordinator's is a :class:`FleetError`."""
+    fresh process; any other exit before the coordinator's is a :class:`FleetError`.
+
+    ``placement`` says where each process runs: one isolation for a whole fleet, or a
+    host namespace per process for a fleet spread over a LAN (``gaca_ros.ros.netns``).
+    Each process is in ``processes`` as soon as it runs, so the caller's
+    :func:`stop_processes` stops them also when a later one fails to start.
+    """
 
     def __init__(self, specs: Sequence[NodeSpec], processes: list[FleetProcess], *,
-                 run_dir: Path, env: Mapping[str, str], isolation_: Isolation) -> None:
+                 run_dir: Path, env: Mapping[str, str],
+                 placement: Callable[[NodeSpec], Isolation]) -> None:
         self.processes = processes
         self.killed: list[str] = []
         self.restarted: list[str] = []
-        self._run_dir, self._env, self._isolation = run_dir, env, isolation_
+        self._run_dir, self._env, self._placement = run_dir, env, placement
         self._began = time.monotonic()
         #: (seconds after the start, process to start, whether it replaces a killed one)
         self._due: list[tuple[float, NodeSpec, bool]] = [
@@ -698,9 +705,12 @@ class _Supervisor:
         self._watched = [p for p in self.processes if p is not self._coordinator]
 
     def wait(self, *, started: float, timeout: float | None,
-             monitor: Callable[[Sequence[FleetProcess]], None] | None, tail: _Tail) -> int:
+             monitor: Callable[[Sequence[FleetProcess]], None] | None = None,
+             progress: TextIO | None = None) -> int:
         """The coordinator's exit code; a FleetError if another process dies unplanned or
-        the whole run exceeds ``timeout``."""
+        the whole run exceeds ``timeout`` (seconds since ``started``). The coordinator's
+        log is copied to ``progress`` meanwhile."""
+        tail = _Tail(self._coordinator.log_path, progress)
         while True:
             tail.pump()
             for proc in self.processes:
@@ -740,4 +750,4 @@ class _Supervisor:
 
     def _spawn(self, spec: NodeSpec) -> FleetProcess:
         return start_node(spec, run_dir=self._run_dir, env=self._env,
-                          isolation_=self._isolation)
+                          isolation_=self._placement(spec))

@@ -17,8 +17,8 @@ and the UDPv4 transport only, because Fast DDS shared memory (``/dev/shm`` is sh
 every namespace) would otherwise carry the data past the links.
 
 :func:`start_fleet` starts fleet processes (:func:`gaca_ros.ros.fleet.fleet_nodes`) on the
-hosts a placement names, with :func:`gaca_ros.ros.fleet.start_node` unchanged, and
-:func:`wait_for_coordinator` waits for the run to end, never longer than a time limit.
+hosts a placement names, under the fleet's own supervisor, whose ``wait`` ends the run
+within a time limit.
 """
 
 from __future__ import annotations
@@ -27,13 +27,12 @@ import ipaddress
 import json
 import shutil
 import subprocess
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from gaca_ros.ros.fleet import (FleetError, FleetProcess, Isolation, NodeSpec, dds_env, new_netns,
-                                start_node)
+from gaca_ros.ros.fleet import (FleetProcess, Isolation, NodeSpec, Supervisor, dds_env,
+                                new_netns)
 
 #: The private subnet of the LAN (RFC 1918; it exists only inside the namespaces).
 SUBNET = ipaddress.ip_network("10.77.0.0/24")
@@ -211,35 +210,13 @@ def lan_env(domain_id: int, static_peers: Sequence[str] = (),
 
 
 def start_fleet(specs: Sequence[NodeSpec], placement: Mapping[str, Host], *, run_dir: Path,
-                env: Mapping[str, str], processes: list[FleetProcess]) -> None:
-    """Start every spec on the host ``placement`` names for its label, in ``specs`` order
-    (the coordinator last, as :func:`~gaca_ros.ros.fleet.fleet_nodes` orders them).
-
-    Each process is appended to ``processes`` as soon as it runs, so the caller's
-    :func:`~gaca_ros.ros.fleet.stop_processes` stops them also when a later one fails.
-    """
+                env: Mapping[str, str], processes: list[FleetProcess]) -> Supervisor:
+    """Start every spec on the host ``placement`` names for its label (the fleet's own
+    :class:`~gaca_ros.ros.fleet.Supervisor`, which ``wait`` then watches: it raises rather
+    than hangs when a process dies or the time limit passes). Each process is appended to
+    ``processes`` as soon as it runs, for the caller's ``stop_processes``."""
     unplaced = [spec.label for spec in specs if spec.label not in placement]
     if unplaced:
         raise ValueError(f"no host for {', '.join(unplaced)}")
-    for spec in specs:
-        processes.append(start_node(spec, run_dir=run_dir, env=env,
-                                    isolation_=placement[spec.label].isolation))
-
-
-def wait_for_coordinator(processes: Sequence[FleetProcess], *, timeout: float) -> int:
-    """The exit code of the coordinator (the last of ``processes``).
-
-    Raises :class:`~gaca_ros.ros.fleet.FleetError` when another process exits first (a
-    host's fleet member died) or ``timeout`` seconds pass: a run on a LAN must never hang.
-    """
-    coordinator, others = processes[-1], processes[:-1]
-    deadline = time.monotonic() + timeout
-    while (code := coordinator.popen.poll()) is None:
-        dead = next((p for p in others if p.popen.poll() is not None), None)
-        if dead is not None:
-            raise FleetError(f"{dead.spec.label} exited with code {dead.popen.returncode} "
-                             f"before the coordinator finished; see {dead.log_path}")
-        if time.monotonic() > deadline:
-            raise FleetError(f"the fleet did not finish within {timeout} s")
-        time.sleep(0.1)
-    return code
+    return Supervisor(specs, processes, run_dir=run_dir, env=env,
+                      placement=lambda spec: placement[spec.label].isolation)
