@@ -13,7 +13,11 @@ this machine's speed swings 2x and other work shares its two cores.
 
 ``scenarios``: issue 9's protocol (``random_scenario(n, seed, index)``, the first
 ``--faulty`` with one kill and one join): tasks lost / done twice per run, and the fleet's
-distance over the in-process run's (median, p95, max). ``reaction``: seconds (wall) from
+distance over the in-process run's (median, p95, max), and how long an epoch lasts in
+simulated seconds on both sides. It runs at time scale 2 by default: an epoch over ROS
+costs ~0.3 s of wall time, which the time scale turns into simulated time, so at 10x the
+fleet drives on old routes for seconds and batches more tasks per epoch than in-process
+(the rules are the same; the timing is not). ``reaction``: seconds (wall) from
 a task's publication to every robot having the new agreed routes (the epoch's ``agreed``
 time), for tasks released one at a time to an idle fleet. ``faults``: a robot process
 SIGKILLed without any planned fault, a robot SIGSTOPped for 5 s, the feeder SIGKILLed and
@@ -70,7 +74,14 @@ def fleet_once(scenario: Scenario, config: FleetModeConfig,
             "duplicated": sorted(t for t, n in counts.items() if n > 1),
             "distance": distance, "reference": ref, "ratio": distance / ref if ref else 1.0,
             "wall": wall, "exit": fleet.exit_code, "events": fleet.observed["events"],
-            "end": fleet.observed["end"]}
+            "end": fleet.observed["end"], "epoch_s": _epoch_seconds(fleet.observed["events"]),
+            "reference_epoch_s": _epoch_seconds(reference.events)}
+
+
+def _epoch_seconds(events: list[dict[str, Any]]) -> float:
+    """Median simulated seconds from adopting an epoch to its routes taking effect."""
+    seconds = [e["seconds"] for e in events if e["event"] == "epoch"]
+    return statistics.median(seconds) if seconds else 0.0
 
 
 def _quantiles(values: list[float]) -> str:
@@ -102,13 +113,16 @@ def cmd_scenarios(args: argparse.Namespace) -> None:
             print(f"  {n} robots #{k}{' (kill+join)' if faulty else ''}: lost "
                   f"{len(row['lost'])} dup {len(row['duplicated'])} distance "
                   f"{row['distance']:.2f} / in-process {row['reference']:.2f} = "
-                  f"{row['ratio']:.4f} ({row['wall']:.1f} s wall)", flush=True)
+                  f"{row['ratio']:.4f}; epoch {row['epoch_s']:.2f} s simulated / in-process "
+                  f"{row['reference_epoch_s']:.2f} s ({row['wall']:.1f} s wall)", flush=True)
         ok = [r for r in rows if r is not None]
         clean = sum(1 for r in ok if not r["lost"] and not r["duplicated"])
         print(f"{n} robots: {len(ok)}/{len(rows)} runs finished, {clean} with every task "
               f"done exactly once; lost {sum(len(r['lost']) for r in ok)}, duplicated "
               f"{sum(len(r['duplicated']) for r in ok)}; distance / in-process: "
-              f"{_quantiles([r['ratio'] for r in ok])}", flush=True)
+              f"{_quantiles([r['ratio'] for r in ok])}; epoch s simulated, ROS "
+              f"{_quantiles([r['epoch_s'] for r in ok])}, in-process "
+              f"{_quantiles([r['reference_epoch_s'] for r in ok])}", flush=True)
 
 
 # ----------------------------------------------------------------------- reaction
@@ -194,7 +208,9 @@ def cmd_faults(args: argparse.Namespace) -> None:
               f"wall s {json.dumps({k: round(v, 2) for k, v in faults.done.items()})}; "
               f"fleet {'finished' if row['exit'] == 0 else 'did NOT finish'}; lost "
               f"{len(row['lost'])}, duplicated {len(row['duplicated'])}; robot_lost events "
-              f"{sorted({e['robot'] for e in row['events'] if e['event'] == 'robot_lost'})}",
+              f"{sorted({e['robot'] for e in row['events'] if e['event'] == 'robot_lost'})}"
+              f", silent (gave up their route) "
+              f"{sorted({e['robot'] for e in row['events'] if e['event'] == 'silent'})}",
               flush=True)
 
 
@@ -268,8 +284,11 @@ def main() -> None:
     p.add_argument("--minutes", type=float, default=30.0)
     p.add_argument("--tasks-per-minute", type=float, default=6.0)
     p.set_defaults(run=cmd_memory)
-    for p in sub.choices.values():
-        p.add_argument("--time-scale", type=float, default=10.0)
+    for name, p in sub.choices.items():
+        # the comparison with in-process runs wants an epoch to last about as many simulated
+        # seconds as in-process (~0.3 s): a ROS round costs wall time, which the time scale
+        # multiplies, so the scenarios run near real time; the others test robustness
+        p.add_argument("--time-scale", type=float, default=2.0 if name == "scenarios" else 10.0)
         p.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     args.run(args)

@@ -145,6 +145,45 @@ def test_robot_logic_is_pure_messages_in_and_out():
                                         if e["event"] == "done"] == ["done"]
 
 
+def test_a_robot_silent_past_the_dropout_gives_up_its_route_and_rejoins():
+    """A stopped process (SIGSTOP, a hung computer) resumes after its peers dropped it and
+    took its committed task: it must not drive on to that task, and it must come back."""
+    robots = [OnlineRobot(i, (float(10 * i), 0.0)) for i in range(2)]
+    for r in robots:
+        r.task_released(Task("x", (1.0, 0.0)), 0.0)
+        r.task_released(Task("y", (9.0, 0.0)), 0.0)
+
+    def rounds(members, now, until):
+        while now < until:
+            states = [r.tick(now) for r in members]
+            for r in members:
+                r.receive(states, now)
+            now += ROUND
+        return now
+
+    now = rounds(robots, 0.0, 1.0)
+    assert [r.route() for r in robots] == [["x"], ["y"]]
+    stopped_at = now
+    now = rounds(robots[:1], now, now + OnlineSettings().dropout + 1.0)  # robot 1 stopped
+    assert robots[0].route() == ["x", "y"]  # robot 1 was dropped, its task handed over
+    robots[1].pose((9.0, 0.0), now)  # it resumes where the task is (it drove on, say)
+    resumed = robots[1].drain_events()
+    assert robots[1].route() == []
+    assert [e["task"] for e in resumed if e["event"] == "done"] == []
+    assert [e["seconds"] >= now - stopped_at - ROUND for e in resumed
+            if e["event"] == "silent"] == [True]
+    robots[1].task_released(Task("z", (12.0, 0.0)), now)
+    now = rounds(robots, now, now + 2.0)
+    assert robots[0].spec is not None and 1 in robots[0].spec.roster  # back in the fleet
+    events = robots[0].drain_events()
+    for r in robots:
+        while r.route():
+            r.pose(r.goal(), now)
+        events += r.drain_events()
+    done = Counter(e["task"] for e in events if e["event"] == "done")
+    assert done == {"x": 1, "y": 1, "z": 1}
+
+
 # -------------------------------------------------------------------- properties
 @st.composite
 def scenarios(draw):

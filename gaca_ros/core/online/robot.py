@@ -114,10 +114,15 @@ class StartReport:
 
 @dataclass(frozen=True, eq=False)
 class Knowledge:
-    """An immutable snapshot of what a robot knows; ``version`` grows with every change."""
+    """An immutable snapshot of what a robot knows; ``version`` grows with every change.
+
+    ``tasks`` holds the open tasks only: a done or cancelled one is never driven to again,
+    so its id in ``done`` or ``cancelled`` is all a peer needs, and a state of a long shift
+    does not carry the position of every task ever announced.
+    """
 
     version: int
-    tasks: Mapping[str, Task]
+    tasks: Mapping[str, Task]  # open tasks (neither done nor cancelled)
     done: Mapping[str, int]  # task -> robot that did it
     cancelled: frozenset[str]
 
@@ -181,6 +186,7 @@ class OnlineRobot:
         self._ticked = False  # an allocator step awaits this round's states
         self._last_tick = -math.inf
         self._last_sent = -math.inf
+        self._rejoin = False  # silent past the dropout: propose an epoch with itself back in
         self._events: list[dict[str, Any]] = []
 
     # ---------------------------------------------------------------- inputs
@@ -199,6 +205,7 @@ class OnlineRobot:
 
     def pose(self, position: Point, now: float) -> None:
         """Where the robot is; reaching the head of the route (within tolerance) does it."""
+        self._wake(now)
         self.position = (float(position[0]), float(position[1]))
         while self._route:
             head = self._route[0]
@@ -213,6 +220,7 @@ class OnlineRobot:
 
     def tick(self, now: float) -> RobotState:
         """One round's own work (proposals, the allocator's local step); the state to send."""
+        self._wake(now)
         self._rounds += 1
         alive = self._alive(now)
         if self._rounds > self.settings.discovery_rounds:
@@ -239,6 +247,7 @@ class OnlineRobot:
 
     def receive(self, states: Sequence[RobotState], now: float) -> None:
         """Consume the states heard this round (own state ignored)."""
+        self._wake(now)
         states = [s for s in states if s.sender != self.robot_id]
         heard = self._heard
         for state in states:
@@ -291,7 +300,7 @@ class OnlineRobot:
         return self._tasks[task_id]
 
     def drain_events(self) -> list[dict[str, Any]]:
-        """Events since the last call: done, started, assigned, epoch, robot_lost."""
+        """Events since the last call: done, started, assigned, epoch, robot_lost, silent."""
         out, self._events = self._events, []
         return out
 
@@ -322,6 +331,31 @@ class OnlineRobot:
                           self._knowledge(), self.spec, self.effective,
                           MappingProxyType(dict(self._reports)) if in_epoch else {}, alloc)
 
+    def _wake(self, now: float) -> None:
+        """Give everything up after a silence of its own longer than the dropout.
+
+        A robot whose computer hung or whose process was stopped has been dropped by its peers
+        meanwhile, and its tasks (the committed one too) handed to others. Driving on would
+        visit them twice, so it drops its route, listens for ``discovery_rounds`` as a
+        newcomer does, and then proposes an epoch with itself back in (even if its peers
+        never noticed the silence, so that the tasks it gave up are allocated again).
+        """
+        silent = now - self._last_sent
+        if not silent >= self.settings.dropout or self.spec is None \
+                or set(self.spec.roster) <= {self.robot_id}:
+            return
+        self._last_sent = now  # once per silence
+        self._emit("silent", now, robot=self.robot_id, seconds=round(silent, 9))
+        if self.phase in ("gather", "alloc"):
+            self._allocator = None
+            self._allocator_world = None
+            self._early = []
+        self.phase = "idle"
+        self._held = set()
+        self._set_route([], now)
+        self._rounds = 0
+        self._rejoin = True
+
     def _emit(self, kind: str, now: float, **fields: Any) -> None:
         self._events.append({"time": now, "event": kind, **fields})
 
@@ -331,7 +365,10 @@ class OnlineRobot:
 
     def _knowledge(self) -> Knowledge:
         if self._snapshot is None:
-            self._snapshot = Knowledge(self._version, MappingProxyType(dict(self._tasks)),
+            done, cancelled = self._done, self._cancelled
+            open_tasks = {key: task for key, task in self._tasks.items()
+                          if key not in done and key not in cancelled}
+            self._snapshot = Knowledge(self._version, MappingProxyType(open_tasks),
                                        MappingProxyType(dict(self._done)),
                                        frozenset(self._cancelled))
         return self._snapshot
@@ -371,7 +408,7 @@ class OnlineRobot:
         open_tasks = self._open()
         if not open_tasks:
             return False
-        if self.spec is None:
+        if self.spec is None or self._rejoin:
             return True
         return alive != set(self.spec.roster) or not open_tasks <= set(self.spec.tasks)
 
@@ -382,6 +419,7 @@ class OnlineRobot:
 
     def _adopt(self, spec: EpochSpec, now: float) -> None:
         self.spec = spec
+        self._rejoin = self._rejoin and self.robot_id not in spec.roster
         self._reports = {}
         self._allocator = None
         self._early = []

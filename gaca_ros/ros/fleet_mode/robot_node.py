@@ -17,7 +17,6 @@ it answers. A bad message is logged (throttled), counted and dropped.
 from __future__ import annotations
 
 import math
-import time
 from collections import Counter, deque
 from functools import lru_cache
 from typing import Any, Sequence
@@ -47,10 +46,6 @@ STATE_FLEET = 16
 LOG_THROTTLE = 5.0
 #: Own state texts remembered to recognise their echo on the shared topic.
 ECHO_MEMORY = 16
-#: Wall seconds without any callback that mean this process was stopped (SIGSTOP, a hung
-#: machine); if the fleet's clock ran on past the dropout timeout meanwhile, the fleet has
-#: dropped this robot and given its tasks away, so it rejoins as a new robot.
-PAUSE = 1.0
 #: Seconds of ROS time between two publications of an unchanged route (its first pose,
 #: the robot's, moves).
 PATH_PERIOD = 1.0
@@ -100,7 +95,6 @@ class FleetRobotNode(Node):
         self._due = 0.0
         self._published_at = -math.inf
         self._sent_in: tuple[int, int] | None = None  # epoch of the last state sent
-        self._last_call = (time.monotonic(), -math.inf)  # (wall, ROS time) of the last callback
         self._echoes: deque[str] = deque(maxlen=ECHO_MEMORY)
         self._route_shown: tuple[str, ...] | None = None
         self._shown_at = -math.inf
@@ -130,28 +124,9 @@ class FleetRobotNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _resumed(self, now: float) -> None:
-        """Called first in every callback: after a pause longer than the dropout timeout
-        (in ROS time) the old route is someone else's; start over with a fresh online robot
-        at the same pose, which learns the fleet's knowledge again from its states."""
-        wall = time.monotonic()
-        (last_wall, last_ros), self._last_call = self._last_call, (wall, now)
-        if self.robot is None or wall - last_wall <= PAUSE or \
-                now - last_ros < self.settings.dropout:
-            return
-        self.get_logger().warning(f"robot {self.robot_id}: paused for {wall - last_wall:.1f} s "
-                                  f"({now - last_ros:.1f} s of ROS time, past the dropout "
-                                  "timeout): rejoining the fleet as a new robot")
-        self.robot = OnlineRobot(self.robot_id, self.robot.position,
-                                 algorithm=self.params.algorithm, settings=self.settings)
-        self.gate = RoundGate(self.params.round_timeout)
-        self._route_shown = None
-        self._after(now)  # the empty route goes out before anything else
-
     def _on_pose(self, msg: Any) -> None:
         point = self._read_pose(msg)
         now = self._now()
-        self._resumed(now)
         if self.robot is None:
             self.robot = OnlineRobot(self.robot_id, point, algorithm=self.params.algorithm,
                                      settings=self.settings)
@@ -198,7 +173,6 @@ class FleetRobotNode(Node):
             self._pending.append((kind, item))
             return
         now = self._now()
-        self._resumed(now)
         self._apply(kind, item, now)
         self._after(now)
 
@@ -228,12 +202,10 @@ class FleetRobotNode(Node):
             return
         if self.robot is None:
             return  # not in the fleet yet: the first states after the first pose will do
-        self._resumed(self._now())
         self.gate.offer(state, self._now())
         self._step(self._now())  # a round may be complete: go on without a timer wait
 
     def _on_timer(self) -> None:
-        self._resumed(self._now())
         if self.robot is None:
             self.get_logger().info(f"robot {self.robot_id}: no pose yet on "
                                    f"{self.resolve_topic_name(self.params.pose_topic)}; "
@@ -304,6 +276,11 @@ class FleetRobotNode(Node):
             status = _STATUS_OF.get(event["event"])
             if status is not None:
                 self._status(event["task"], status, event["robot"], event.get("epoch"), now)
+            elif event["event"] == "silent":
+                self.get_logger().warning(
+                    f"robot {self.robot_id}: silent for {event['seconds']:.1f} s of ROS time, "
+                    "past the dropout timeout (stopped or hung): its tasks are someone else's "
+                    "now; rejoining the fleet")
             elif event["event"] == "robot_lost":
                 self.get_logger().warning(f"robot {self.robot_id}: robot {event['robot']} "
                                           "lost; its tasks go back to the fleet")
