@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from gaca_ros.codec import CodecError
-from gaca_ros.core.online.robot import OnlineRobot, OnlineSettings
+from gaca_ros.core.online.robot import EVENT_KINDS, OnlineRobot, OnlineSettings
 from gaca_ros.core.online.scenario import Task, scenario_from_dict
 from gaca_ros.ros import params, topics
 from gaca_ros.ros.fleet_mode import wire
@@ -121,6 +121,13 @@ def test_tasks_cancels_statuses_and_events_round_trip():
     assert wire.decode_status(wire.encode_status(status)) == status
     record = {"time": 1.0, "event": "done", "task": "a", "robot": 3, "position": [1, 2]}
     assert wire.decode_event(wire.encode_event(3, record)) == (3, record)
+
+
+@pytest.mark.parametrize("kind", EVENT_KINDS)
+def test_every_online_event_kind_goes_on_the_wire(kind):
+    # an event the schema does not know would stop the robot node that emitted it
+    record = {"time": 2.0, "event": kind, "robot": 1}
+    assert wire.decode_event(wire.encode_event(1, record)) == (1, record)
 
 
 @pytest.mark.parametrize("text, reason", [

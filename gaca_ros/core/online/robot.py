@@ -45,6 +45,8 @@ from gaca_ros.core.online.scenario import Point, Task
 from gaca_ros.core.refine import refine_route
 from gaca_ros.core.world import World, make_world
 
+#: Every event an online robot emits (``drain_events``); ``fleet_event.v1`` lists the same.
+EVENT_KINDS = ("done", "started", "assigned", "epoch", "robot_lost", "silent")
 #: (number, proposer): the order in which epochs supersede each other.
 EpochKey = tuple[int, int]
 #: Builds an epoch's world from (epoch key, starts, task positions); lets an in-process fleet
@@ -300,7 +302,7 @@ class OnlineRobot:
         return self._tasks[task_id]
 
     def drain_events(self) -> list[dict[str, Any]]:
-        """Events since the last call: done, started, assigned, epoch, robot_lost, silent."""
+        """Events since the last call (kinds: :data:`EVENT_KINDS`)."""
         out, self._events = self._events, []
         return out
 
@@ -355,8 +357,12 @@ class OnlineRobot:
         self._set_route([], now)
         self._rounds = 0
         self._rejoin = True
+        # it was the one away: the peers it heard before get a fresh dropout window rather
+        # than being declared lost for a silence that was its own
+        self._heard = {robot: now for robot in self._heard if robot not in self._lost}
 
     def _emit(self, kind: str, now: float, **fields: Any) -> None:
+        assert kind in EVENT_KINDS, kind
         self._events.append({"time": now, "event": kind, **fields})
 
     def _changed(self) -> None:
