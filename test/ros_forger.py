@@ -11,8 +11,9 @@ under robot ``--victim``'s id, built from the world message alone:
 * ``z999`` (case 3): the victim's round-1 state with every owner 999 for rounds 2-9, which
   wait in the other robots' inboxes for those rounds; unchecked, they raise IndexError.
 
-``--sign-as IDENTITY`` seals the forgeries with that identity's key from ``--keystore`` (an
-insider: a key on the roster, but not the victim's). ``--ready FILE`` is written once the
+``--sign-as IDENTITY`` seals the forgeries as that identity from ``--keystore``, as a robot
+seals its states (a MAC per robot; signed with a version-1 keystore): an insider, holding
+keys on the roster, but not the victim's. ``--ready FILE`` is written once the
 forger's state publisher has matched ``--robots`` readers (a state published before that
 reaches nobody) and the forgeries are built, so a test can wait for it before it publishes
 the world.
@@ -36,7 +37,7 @@ from gaca_ros.codec import StateMessage
 from gaca_ros.core.algorithms import make_allocator
 from gaca_ros.core.topology import diameter, world_adjacency
 from gaca_ros.ros import qos, topics
-from gaca_ros.trust import Keystore, Trust
+from gaca_ros.trust import Keystore, Trust, body_of
 
 #: Seconds between two bursts of forgeries: a handful per world, as in the issue, not a
 #: flood (a flood pushes honest states out of the readers' history, another attack).
@@ -82,13 +83,15 @@ def main() -> None:
     node = rclpy.create_node("forger")
     pub = node.create_publisher(String, topics.STATE, qos.state(20))
     bursts: list[tuple[float, list[str]]] = []  # (until, texts)
-    texts = forgeries(args.world.read_text(encoding="utf-8"), args.attack, args.victim)
-    # world id -> its forgeries, until the robots start
-    worlds = {json.loads(texts[0])["world_id"]: [trust.seal(t) for t in texts]}
+    world_text = args.world.read_text(encoding="utf-8")
+    texts = forgeries(world_text, args.attack, args.victim)
+    robots = range(codec.decode_world(world_text).world.n_agents)
+    # world id -> its forgeries (sealed as the robots seal states), until the robots start
+    worlds = {json.loads(texts[0])["world_id"]: [trust.seal_to_robots(t, robots)
+                                                 for t in texts]}
 
     def on_state(msg: String) -> None:
-        data = json.loads(msg.data)
-        body = json.loads(data["body"]) if data.get("kind") == "signed" else data
+        body = json.loads(body_of(msg.data))
         texts = worlds.pop(body.get("world_id"), None)
         if texts is not None:
             bursts.append((time.monotonic() + args.seconds, texts))

@@ -33,7 +33,8 @@ from gaca_ros.ros import params, qos, topics  # noqa: E402
 from gaca_ros.ros.fleet_spec import NodeSpec, fleet_nodes  # noqa: E402
 from gaca_ros.ros.netns import dds_env, isolation  # noqa: E402
 from gaca_ros.ros.supervise import FleetProcess, start_node, stop_processes  # noqa: E402
-from gaca_ros.trust import COORDINATOR_IDENTITY, Keystore, Trust, create_keystore  # noqa: E402
+from gaca_ros.trust import (COORDINATOR_IDENTITY, Keystore, Trust, body_of,  # noqa: E402
+                            create_keystore)
 
 
 class Bus:
@@ -236,11 +237,8 @@ def forger(bus: Bus, *, times: int) -> tuple[list[str], object]:
     forged: list[str] = []
 
     def on_world(msg: String) -> None:
-        text = msg.data
-        if json.loads(text).get("kind") == "signed":  # it can read a signed world, not sign
-            text = json.loads(text)["body"]
-        try:
-            world = codec.decode_world(text)
+        try:  # it can read a signed world, not sign one
+            world = codec.decode_world(body_of(msg.data))
         except codec.CodecError:
             return
         if len(forged) < times and not world.world_id.endswith(":forged"):

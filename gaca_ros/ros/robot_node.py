@@ -26,9 +26,10 @@ except states of another world, which are routine. This robot's own publications
 by the shared topic, are recognised by their text and skipped before decoding.
 
 Signing (``keystore`` parameter or ``$GACA_KEYSTORE``, see ``docs/trust.md``): with a
-keystore every text this robot publishes is sealed with its own key (``robot/<id>``), and
-it takes states only signed by the robot they name and worlds only signed by the
-coordinator (:class:`~gaca_ros.trust.Trust`); anything else is ``unauthenticated``.
+keystore every text this robot publishes is sealed as ``robot/<id>`` (its states with a MAC
+per robot of the world, its results signed), and it takes states only sealed by the robot
+they name and worlds only signed by the coordinator (:class:`~gaca_ros.trust.Trust`);
+anything else is ``unauthenticated``.
 
 Fault injection is not part of this robot: test and experiment fleets start
 ``fault_robot`` (:mod:`gaca_ros.ros.fault_robot_node`), a subclass that runs the traffic
@@ -434,8 +435,8 @@ class RobotNode(Node):
     def _publish(self, run: WorldRun, message: StateMessage) -> None:
         """Publish one state of ``run``'s world, sealed (remembered, to skip its echo)."""
         world = run.world.world
-        text = self.trust.seal(codec.encode_state(message, n_agents=world.n_agents,
-                                                  n_tasks=world.n_tasks))
+        text = self.trust.seal_to_robots(codec.encode_state(
+            message, n_agents=world.n_agents, n_tasks=world.n_tasks), range(world.n_agents))
         with self._echo_lock:
             self._echoes.append(text)
         self._state_pub.publish(String(data=text))
