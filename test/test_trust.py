@@ -282,6 +282,8 @@ def test_bad_roster_is_refused_with_the_file_named(tmp_path: Path) -> None:
 def test_cli_creates_and_lists(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert gaca(["keystore", "create", str(tmp_path / "k"), "--robots", "2"]) == 0
     assert gaca(["keystore", "list", str(tmp_path / "k")]) == 0
-    assert capsys.readouterr().out.split() == ["coordinator", "oracle", "robot/0", "robot/1",
-                                               "task_source/0"]
+    out = capsys.readouterr()
+    assert out.out.splitlines() == ["coordinator", "oracle", "robot/0 +exchange",
+                                    "robot/1 +exchange", "task_source/0"]
+    assert "wrote 5 signing and 2 exchange key pairs" in out.err
     assert gaca(["keystore", "create", str(tmp_path / "k"), "--robots", "2"]) == 2

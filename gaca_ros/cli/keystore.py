@@ -12,9 +12,10 @@ from gaca_ros.trust import KEYSTORE_ENV, Keystore, create_keystore
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("keystore", help="create or list a message-signing keystore",
-                       description="Ed25519 keys for signed messages: one per robot, the "
-                       f"coordinator, the oracle and each task source. Nodes use it through "
-                       f"their 'keystore' parameter or ${KEYSTORE_ENV}.")
+                       description="Ed25519 keys for signed messages (one per robot, the "
+                       "coordinator, the oracle and each task source) and an X25519 key per "
+                       "robot for the MACs on states. Nodes use it through their 'keystore' "
+                       f"parameter or ${KEYSTORE_ENV}.")
     action = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     create = action.add_parser("create", help="write a new keystore (never overwrites)")
     create.add_argument("directory", type=Path, help="new or empty directory")
@@ -33,9 +34,10 @@ def run_create(args: argparse.Namespace) -> int:
                                task_sources=args.task_sources)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    count = len(Keystore.load(root).keys)
-    print(f"wrote {count} key pairs and the roster to {root}; keep {root}/private secret "
-          f"and give each node only its own key", file=sys.stderr)
+    keystore = Keystore.load(root)
+    print(f"wrote {len(keystore.keys)} signing and {len(keystore.exchange)} exchange key pairs "
+          f"and the roster to {root}; keep {root}/private secret and give each node only its "
+          "own keys", file=sys.stderr)
     return 0
 
 
@@ -44,6 +46,6 @@ def run_list(args: argparse.Namespace) -> int:
         keystore = Keystore.load(args.directory)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    for identity in sorted(keystore.keys):
-        print(identity)
+    for identity in sorted(keystore.keys):  # robots with an exchange key take MACs
+        print(identity + (" +exchange" if identity in keystore.exchange else ""))
     return 0
