@@ -1,6 +1,7 @@
 """Issue 12 on the robot side, against real robot processes in the session's private network
 namespace: a forged state under robot 2's id (with and without a keystore), a schema-valid
-state with owner 999, a world far beyond the robot's limits, and node names.
+state with owner 999, a world far beyond the robot's limits, node names, and the memory a
+robot keeps after oversized states.
 
 The test process stands in for the coordinator (it publishes worlds, signed when the fleet
 has a keystore, and reads the results); robots run as fleet processes
@@ -23,6 +24,8 @@ from gaca_ros.core.generate import random_world
 from gaca_ros.ros import params
 from gaca_ros.ros.fleet_spec import fleet_nodes, node_table
 from gaca_ros.ros.limits import WorkLimits
+from gaca_ros.ros.memory import MMAP_THRESHOLD, PROFILE, memory_env
+from gaca_ros.ros.netns import dds_env, isolation
 from gaca_ros.trust import COORDINATOR_IDENTITY, Keystore, Trust, create_keystore
 
 
@@ -36,6 +39,18 @@ def test_the_fleet_hands_its_keystore_to_every_node_that_declares_one():
         assert spec.parameters.get("keystore") == ("/keys" if declares else None), spec.label
     assert all(s.parameters["keystore"] == "/keys" for s in specs if s.is_robot)
     assert all(s.parameters["keystore"] == "" for s in fleet_nodes(robots=2) if s.is_robot)
+
+
+def test_fleet_processes_get_the_memory_settings_unless_the_operator_has_their_own():
+    ours = {"MALLOC_MMAP_THRESHOLD_": str(MMAP_THRESHOLD),
+            "FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILE), "RMW_FASTRTPS_USE_QOS_FROM_XML": "1"}
+    assert memory_env({}) == ours and ours.items() <= dds_env(7, base={}).items()
+    assert memory_env({"MALLOC_MMAP_THRESHOLD_": "4096"}).keys() == ours.keys() - {
+        "MALLOC_MMAP_THRESHOLD_"}
+    mine = {"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/mine.xml"}
+    assert memory_env(mine) == {"MALLOC_MMAP_THRESHOLD_": str(MMAP_THRESHOLD)}
+    assert dds_env(7, base=mine)["FASTDDS_DEFAULT_PROFILES_FILE"] == "/etc/mine.xml"
+    assert "<historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>" in PROFILE.read_text()
 
 
 def test_limits_refuse_a_world_with_the_reason():
@@ -59,7 +74,6 @@ from gaca_ros import codec  # noqa: E402
 from gaca_ros.codec import ResultMessage, WorldMessage  # noqa: E402
 from gaca_ros.core.simulator import simulate  # noqa: E402
 from gaca_ros.ros import qos, topics  # noqa: E402
-from gaca_ros.ros.netns import dds_env, isolation  # noqa: E402
 from gaca_ros.ros.robot_node import PROBE_NODE  # noqa: E402
 from gaca_ros.ros.supervise import FleetProcess, start_node, stop_processes  # noqa: E402
 
@@ -260,3 +274,81 @@ def test_robots_started_with_a_robot_id_get_unique_node_names(ros_context, ros_d
             os.killpg(proc.pid, signal.SIGINT)
         for proc in procs:
             proc.wait(timeout=30)
+
+
+def _rss_mb(pid: int) -> float:
+    status = Path(f"/proc/{pid}/status").read_text()
+    return int(next(line for line in status.splitlines() if line.startswith("VmRSS:"))
+               .split()[1]) / 1024
+
+
+#: Oversized states sent, and their size: far over the robot's 8 MB limit.
+OVERSIZED, OVERSIZED_MB = 3, 20
+#: Resident memory a robot may keep after them (before the fix: ~60 MB for good).
+KEPT_MB = 10
+#: Seconds the robot waits for its absent neighbour: the oversized states land meanwhile.
+DROPOUT = 10.0
+
+
+def test_an_oversized_state_between_worlds_is_not_kept_for_the_next(ros_context):
+    """Case 9: a robot between worlds keeps states for the next one (a neighbour may start
+    it first); it used to keep oversized ones too, each for good until that world began."""
+    from gaca_ros.ros.robot_node import RobotNode
+
+    robot = RobotNode(0, context=ros_context)
+    try:
+        limit = robot.params.max_message_bytes
+        robot._on_state(String(data="x" * (limit + 1)))
+        robot._on_state(String(data='{"kind": "state"}'))
+        assert list(robot._early) == ['{"kind": "state"}']
+    finally:
+        robot.destroy_node()
+
+
+@pytest.mark.slow
+def test_a_robots_memory_returns_after_oversized_states(tmp_path, ros_context, ros_domain_id,
+                                                        wait_until):
+    """Case 9: three 20 MB states, each dropped as ``size``, used to leave a robot ~60 MB
+    larger for good (glibc's raised mmap threshold kept 40 MB of heap, Fast DDS's reader
+    pool one 20 MB payload; ``gaca_ros.ros.memory``); now it is back within 10 MB. The
+    robot's result counts all three, so the memory is measured after it took them."""
+    spec, = (s for s in fleet_nodes(robots=1, robot={"dropout_timeout": DROPOUT})
+             if s.is_robot)
+    robot = start_node(spec, run_dir=tmp_path, env=dds_env(ros_domain_id),
+                       isolation_=isolation("auto"))
+    node = rclpy.create_node("oversized", context=ros_context)
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    states: list[str] = []
+    results: list[str] = []
+    try:
+        world_pub = node.create_publisher(String, topics.WORLD, qos.world())
+        state_pub = node.create_publisher(String, topics.STATE, qos.state(20))
+        node.create_subscription(String, topics.STATE, lambda m: states.append(m.data),
+                                 qos.state(20))
+        node.create_subscription(String, topics.RESULT, lambda m: results.append(m.data),
+                                 qos.result())
+
+        def spin() -> None:
+            executor.spin_once(timeout_sec=0.05)
+
+        wait_until(lambda: state_pub.get_subscription_count() >= 1, step=spin,
+                   what="the robot to subscribe")
+        # a 2-robot world robot 1 never joins: robot 0 waits in it, reading states, until
+        # it gives robot 1 up (DROPOUT) and reports
+        world = WorldMessage("oversized:1", random_world(2, 6, seed=0), "cbba")
+        world_pub.publish(String(data=codec.encode_world(world)))
+        wait_until(lambda: states, step=spin, what="robot 0's first state")
+        before = _rss_mb(robot.popen.pid)
+        blob = String(data='{"kind":"state","pad":"' + "x" * OVERSIZED_MB * 10**6 + '"}')
+        for _ in range(OVERSIZED):
+            state_pub.publish(blob)
+        wait_until(lambda: results, step=spin, what="the robot's result")
+        result = codec.decode_result(results[0], worlds={world.world_id: world.world})
+        assert result.counters.dropped.get("size") == OVERSIZED, result.counters
+        wait_until(lambda: _rss_mb(robot.popen.pid) < before + KEPT_MB, step=spin,
+                   what=f"the robot's memory to return (before {before:.0f} MB)")
+    finally:
+        node.destroy_node()
+        executor.shutdown()
+        stop_processes([robot])

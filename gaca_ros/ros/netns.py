@@ -44,6 +44,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from gaca_ros.ros.fleet_spec import FleetError, NodeSpec
+from gaca_ros.ros.memory import memory_env
 from gaca_ros.ros.supervise import FleetProcess, Supervisor
 
 _CLONE_NEWNET = 0x40000000
@@ -186,6 +187,7 @@ def dds_env(domain_id: int, base: Mapping[str, str] | None = None) -> dict[str, 
     env.update(localhost_env())
     env["ROS_DOMAIN_ID"] = str(domain_id)
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env.update(memory_env(env))  # memory returns after an oversized message
     env["PYTHONUNBUFFERED"] = "1"
     package_root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [package_root, env.get("PYTHONPATH")]))

@@ -298,7 +298,12 @@ class RobotNode(Node):
         """
         run = self._run
         if run is None:
-            self._early.append(text)
+            limit = self.params.max_message_bytes
+            if len(text) > limit:  # never kept for a world that would refuse it anyway
+                log_rejected("state", CodecError("size", f"{len(text)} bytes > limit {limit}"),
+                             node=self)
+            else:
+                self._early.append(text)
             return
         world = run.world
         try:
