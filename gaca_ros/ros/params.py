@@ -125,9 +125,10 @@ ROBOT: tuple[Param, ...] = _table("robot", {
                                 "is refused at once with the reason in the result.",
                                 (1, INT_MAX)),
     "max_message_bytes": _LIMITS["max_message_bytes"],
-    "keystore": _Doc("Keystore directory (gaca keystore create): sign every publication as "
-                     "robot/<id> and drop unsigned or mis-signed states and worlds as "
-                     "'unauthenticated'. Empty: $GACA_KEYSTORE, else signing is off."),
+    "keystore": _Doc("Keystore directory (gaca keystore create): seal every publication as "
+                     "robot/<id> (states with a MAC per receiving robot, results signed) and "
+                     "drop unsealed or mis-sealed states and worlds as 'unauthenticated'. "
+                     "Empty: $GACA_KEYSTORE, else signing is off."),
 })
 
 #: What the ``fault_robot`` executable declares on top of :data:`ROBOT`.
