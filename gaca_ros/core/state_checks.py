@@ -24,9 +24,8 @@ class StateError(ValueError):
 
 
 def _ints_within(name: str, values: np.ndarray | Sequence[int], low: int, high: int) -> None:
-    arr = np.asarray(values, dtype=np.int64)
-    if arr.size and (arr.min() < low or arr.max() > high):
-        bad = arr[(arr < low) | (arr > high)][0]
+    if len(values) and (min(values) < low or max(values) > high):
+        bad = next(v for v in values if not low <= v <= high)
         raise StateError(f"{name}: value {int(bad)} outside {low}..{high}")
 
 
@@ -36,15 +35,18 @@ def _timestamps(s: np.ndarray) -> None:
 
 
 def _bids(name: str, y: np.ndarray | Sequence[float]) -> None:
-    arr = np.asarray(y, dtype=float)
-    if arr.size and (np.isnan(arr).any() or arr.min() < 0):
+    # ``not v >= 0`` also holds for NaN
+    if len(y) and not (min(y) >= 0 and not any(v != v for v in y)):
         raise StateError(f"{name}: bids must be non-negative (or +inf)")
 
 
 def _gaca_values(where: str, tasks: Sequence[int] | None, z: Any, o: Any, y: Any,
                  n_agents: int, n_tasks: int) -> None:
     """Ranges of one set of GACA entries: owners are agents, unassigned ids are
-    ``-(1 + task)``, orders are positions in a route of at most ``n_tasks`` tasks."""
+    ``-(1 + task)``, orders are positions in a route of at most ``n_tasks`` tasks.
+
+    Lists of a state are numpy arrays (one vectorised pass each), the short lists of its
+    payload plain Python ones (numpy's per-call cost would exceed their whole check)."""
     if tasks is not None:
         if not len(tasks) == len(z) == len(o) == len(y):
             raise StateError(f"{where}: tasks, z, o and y differ in length")
@@ -56,26 +58,45 @@ def _gaca_values(where: str, tasks: Sequence[int] | None, z: Any, o: Any, y: Any
     _bids(f"{where}.y", y)
 
 
+def _gaca_array_values(z: np.ndarray, o: np.ndarray, y: np.ndarray, n_agents: int,
+                       n_tasks: int) -> None:
+    """:func:`_gaca_values` of a state's own lists, vectorised."""
+    for name, arr, low, high in (("z", z, -n_tasks, n_agents - 1), ("o", o, 0, n_tasks - 1)):
+        if arr.size and (arr.min() < low or arr.max() > high):
+            _ints_within(f"state.{name}", arr.tolist(), low, high)
+    if y.size and not y.min() >= 0:  # NaN fails this too
+        raise StateError("state.y: bids must be non-negative (or +inf)")
+
+
 def _gaca_encoding(where: str, z: np.ndarray, o: np.ndarray) -> None:
     """Every route and every unassigned run must be numbered 0..k-1 exactly once, and an
-    unassigned run's identifier must name its smallest task (see core.gaca.allocation)."""
-    order = np.lexsort((o, z))
-    zs, os_ = z[order], o[order]
-    starts = np.flatnonzero(np.r_[True, zs[1:] != zs[:-1]])
-    expected = np.arange(len(z)) - np.repeat(starts, np.diff(np.r_[starts, len(z)]))
-    if not np.array_equal(os_, expected):
+    unassigned run's identifier must name its smallest task (see core.gaca.allocation).
+
+    Run after the range checks, so owners and orders index the world. The k entries of a
+    run number it 0..k-1 exactly once when every order is below k and no (run, order)
+    pair repeats; a run's identifier names its smallest task when that task is in the run
+    and no member comes before it."""
+    n = len(z)
+    if n == 0:
+        return
+    labels = z - z.min()
+    counts = np.bincount(labels)
+    if not ((o < counts[labels]).all() and np.bincount(labels * n + o).max() == 1):
         raise StateError(f"{where}: the order list o does not number a route 0..k-1")
-    for label in zs[starts]:
-        if label < 0 and int(np.flatnonzero(z == label).min()) != -1 - int(label):
-            raise StateError(f"{where}: unassigned id {int(label)} does not name the "
-                             f"smallest task of its run")
+    unassigned = np.flatnonzero(z < 0)
+    named = -1 - z[unassigned]
+    wrong = (named > unassigned) | (z[named] != z[unassigned])
+    if wrong.any():
+        label = int(z[unassigned[np.argmax(wrong)]])
+        raise StateError(f"{where}: unassigned id {label} does not name the "
+                         f"smallest task of its run")
 
 
 def check_gaca_state(state: AgentState, n_agents: int, n_tasks: int) -> None:
     if state.o is None:
         raise StateError("o: GACA states carry an order list")
     _timestamps(state.s)
-    _gaca_values("state", None, state.z, state.o, state.y, n_agents, n_tasks)
+    _gaca_array_values(state.z, state.o, state.y, n_agents, n_tasks)
     _gaca_encoding("state", state.z, state.o)
     payload: Mapping[str, Any] = state.payload
     undo = payload["undo"]
