@@ -32,6 +32,7 @@ import statistics
 import sys
 import tempfile
 import time
+from contextlib import suppress
 from pathlib import Path
 from typing import Sequence
 
@@ -54,34 +55,59 @@ def _load() -> str:
     return "load " + " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
-def _cpu_seconds(pid: int) -> float | None:
-    """User + system CPU of process ``pid`` so far (``/proc/<pid>/stat``)."""
+def _stat_cpu(path: str) -> float | None:
+    """User + system CPU seconds of the process or thread whose ``stat`` file is ``path``."""
     try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        fields = Path(path).read_text().rsplit(")", 1)[1].split()
     except OSError:
         return None
     return (int(fields[11]) + int(fields[12])) / _TICKS
 
 
+#: What a robot process's threads do, by thread: the executor (rclpy spin and every
+#: receive callback: decoding, checking), DDS's own threads (``dds.*``: sockets, shared
+#: memory, events), and the other Python threads (the allocation worker).
+THREAD_KINDS = ("executor", "dds", "worker")
+
+
+def _thread_cpu(pid: int) -> dict[str, float]:
+    """CPU seconds of process ``pid``'s live threads so far, per :data:`THREAD_KINDS`."""
+    out = dict.fromkeys(THREAD_KINDS, 0.0)
+    with suppress(OSError):
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            try:
+                comm = Path(f"/proc/{pid}/task/{tid}/comm").read_text()
+            except OSError:
+                continue
+            cpu = _stat_cpu(f"/proc/{pid}/task/{tid}/stat")
+            kind = "executor" if int(tid) == pid else \
+                "dds" if comm.startswith("dds.") else "worker"
+            out[kind] += cpu or 0.0
+    return out
+
+
 class CpuSampler:
-    """The fleet monitor: samples every robot process's CPU at each poll (~10 Hz)."""
+    """The fleet monitor: samples every robot process's CPU at each poll (~10 Hz), in all
+    and per :data:`THREAD_KINDS`."""
 
     def __init__(self) -> None:
-        self.samples: dict[int, list[tuple[float, float]]] = {}
+        self.samples: dict[int, list[tuple[float, dict[str, float]]]] = {}
 
     def __call__(self, processes: Sequence[FleetProcess]) -> None:
         now = time.time()
         for proc in processes:
-            if proc.spec.is_robot and (cpu := _cpu_seconds(proc.popen.pid)) is not None:
-                self.samples.setdefault(proc.popen.pid, []).append((now, cpu))
+            pid = proc.popen.pid
+            if proc.spec.is_robot and (cpu := _stat_cpu(f"/proc/{pid}/stat")) is not None:
+                self.samples.setdefault(pid, []).append((now, {"all": cpu,
+                                                               **_thread_cpu(pid)}))
 
-    def since(self, start: float) -> float:
+    def since(self, start: float, kind: str = "all") -> float:
         """CPU seconds all robot processes used after ``start`` (epoch) until their last
-        sample."""
+        sample (``kind``: all, or one of :data:`THREAD_KINDS`)."""
         total = 0.0
         for series in self.samples.values():
-            before = [cpu for t, cpu in series if t <= start]
-            total += series[-1][1] - (before[-1] if before else series[0][1])
+            before = [cpu[kind] for t, cpu in series if t <= start]
+            total += series[-1][1][kind] - (before[-1] if before else series[0][1][kind])
         return total
 
 
@@ -152,7 +178,10 @@ def bench_algorithm(label: str, worlds, args: argparse.Namespace,
     sent_bytes = sum(r.extra["ros"]["bytes"] for r in records)
     resends = sum(r.extra["ros"]["resends"] for r in records)
     first = summary.coordinator.get("first_job_at") or 0.0
-    cpu = sampler.since(first) / (args.agents * max(1, sum(rounds)))
+    robot_rounds = args.agents * max(1, sum(rounds))
+    cpu = sampler.since(first) / robot_rounds
+    split = ", ".join(f"{kind} {1e3 * sampler.since(first, kind) / robot_rounds:.1f}"
+                      for kind in THREAD_KINDS)
     state_bytes = round(sent_bytes / max(1, messages))
 
     print(f"\n{label}: {sum(r.converged for r in records)}/{len(records)} converged, "
@@ -160,7 +189,8 @@ def bench_algorithm(label: str, worlds, args: argparse.Namespace,
           f"(routes, cost, iterations); rounds run per world "
           f"{statistics.median(rounds):.0f} median; {load_before} before the fleet")
     print(f"  round (ms)       median {1e3 * statistics.median(per_round):7.1f}  p95 "
-          f"{1e3 * _pct(per_round, 0.95):7.1f}   CPU per robot per round {1e3 * cpu:.1f} ms")
+          f"{1e3 * _pct(per_round, 0.95):7.1f}   CPU per robot per round {1e3 * cpu:.1f} ms "
+          f"({split})")
     print(f"  per world: messages {messages / len(records):.0f}, "
           f"{sent_bytes / len(records) / 1e3:.0f} kB ({state_bytes} B per state; "
           f"{sent_bytes / max(1, sum(rounds)) / 1e3:.0f} kB per round), resends "

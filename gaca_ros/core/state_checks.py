@@ -102,11 +102,11 @@ def check_gaca_state(state: AgentState, n_agents: int, n_tasks: int) -> None:
     undo = payload["undo"]
     _gaca_values("payload.undo", undo["tasks"], undo["z"], undo["o"], undo["y"], n_agents,
                  n_tasks)
-    z, o = np.array(state.z), np.array(state.o)
-    if undo["tasks"]:
+    if undo["tasks"]:  # else the committed lists are the state's own, checked above
+        z, o = np.array(state.z), np.array(state.o)
         idx = list(undo["tasks"])
         z[idx], o[idx] = undo["z"], undo["o"]
-    _gaca_encoding("committed lists (state with undo applied)", z, o)
+        _gaca_encoding("committed lists (state with undo applied)", z, o)
     for k, entry in enumerate(payload["relay"]):
         _gaca_values(f"payload.relay[{k}]", entry["tasks"], entry["z"], entry["o"], entry["y"],
                      n_agents, n_tasks)

@@ -80,8 +80,10 @@ class FloorRobot(Node):
 
     def _next(self) -> None:
         self.round += 1
-        # the header is what a robot reads of a state before deciding it is one it needs
-        text = f"{self.round} {self.robot_id} {self._padding}"[:len(self._padding)]
+        # the header is what a robot reads of a state before deciding it is one it needs;
+        # it is sent whole even when the payload size is smaller
+        header = f"{self.round} {self.robot_id} "
+        text = (header + self._padding)[:max(len(self._padding), len(header))]
         self._sent = [*self._sent[-1:], text]
         self._pub.publish(String(data=text))
         self._advance()
