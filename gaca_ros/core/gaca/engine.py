@@ -85,6 +85,13 @@ def validate(world: World, base: Allocation, config: GacaConfig, sender: int,
     The receiver rebuilds the action from its own candidate table and recomputes the
     lists, so a proposal is accepted only if it is exactly what that table produces.
     """
+    checked = _validated(world, base, config, sender, delta)
+    return None if checked is None else checked[0]
+
+
+def _validated(world: World, base: Allocation, config: GacaConfig, sender: int,
+               delta: Delta) -> tuple[Action, tuple[np.ndarray, ...]] | None:
+    """:func:`validate`, with the lists the action produces (the commit needs them too)."""
     z, o, y = delta.lists(base)
     block = np.flatnonzero((z == sender) & (base.z != sender))
     if block.size == 0:
@@ -96,11 +103,10 @@ def validate(world: World, base: Allocation, config: GacaConfig, sender: int,
     action = candidate_table(world, base, config).match(sender, ordered, sources.pop())
     if action is None:
         return None
-    ez, eo, ey = apply_action(world, groups_of(world, config.grouping), base, action,
-                              config)
-    if not (np.array_equal(ez, z) and np.array_equal(eo, o) and np.array_equal(ey, y)):
+    lists = apply_action(world, groups_of(world, config.grouping), base, action, config)
+    if not all(np.array_equal(mine, theirs) for mine, theirs in zip(lists, (z, o, y))):
         return None
-    return action
+    return action, lists
 
 
 def commit_iteration(world: World, base: Allocation, config: GacaConfig,
@@ -120,13 +126,13 @@ def _commit(world: World, base: Allocation, config: GacaConfig,
                        if 0 <= j < base.n_agents) - base.live
     for sender in sorted(received):
         delta = received[sender]
-        action = validate(world, base, config, sender, delta) if delta.tasks else None
-        if action is None:
+        checked = _validated(world, base, config, sender, delta) if delta.tasks else None
+        if checked is None:
             if delta.tasks:
                 invalid.append(sender)
             proposals.append(Proposal(sender, base))
             continue
-        lists = apply_action(world, groups, base, action, config)
+        action, lists = checked
         proposals.append(Proposal(sender, base, action, Delta.between(base, *lists)))
     if all(p.action is None for p in proposals) and not lost and not joined:
         return Outcome(base, False, (), tuple(invalid))
