@@ -223,6 +223,35 @@ def test_rejects_nan_nulls_and_non_finite_numbers():
     assert info.value.reason == "nan"
 
 
+def _parsed(loads, text: str) -> tuple[str, str | None]:
+    try:
+        return "ok", repr(loads(text))
+    except (CodecError, ValueError, RecursionError) as exc:
+        return "refused", getattr(exc, "reason", None)
+
+
+@pytest.mark.parametrize("text", [
+    "[12345678901234567890]", "[-9223372036854775809]", "[18446744073709551616, 1.5]",
+    "[1e999]", '{"a":NaN}', "[-Infinity]", '"\\ud800"', "[" * 3000 + "]" * 3000,
+    '{"a":1,"a":2}', "[1e-400, -0.0, 0.1, 1E5]", "\ufeff{}", "{}\f", '"\t"'])
+def test_the_fast_parser_reads_exactly_what_the_standard_one_reads(text):
+    """``_loads`` is orjson where it agrees with the standard decoder, and the standard
+    decoder where it may not (integers beyond 64 bits, non-finite literals, lone
+    surrogates, deep nesting): same values, same refusals."""
+    assert _parsed(codec._loads, text) == _parsed(codec._DECODER.decode, text)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.data())
+def test_the_fast_parser_agrees_on_damaged_states(data):
+    text = list(json.dumps(state_text(z=[12345678901234567890] + [0] * (N_TASKS - 1))))
+    for _ in range(data.draw(st.integers(1, 3))):
+        at = data.draw(st.integers(0, len(text) - 1))
+        text[at] = data.draw(st.sampled_from('{}[]",:0123456789-+.eE tfnul\\ \u00e9'))
+    damaged = "".join(text)
+    assert _parsed(codec._loads, damaged) == _parsed(codec._DECODER.decode, damaged)
+
+
 def test_encoder_refuses_what_it_could_not_send():
     state = gaca_state()
     for bad in (np.nan, -np.inf):
