@@ -18,8 +18,9 @@ Figures per algorithm: ROS == in-process (routes, costs, iterations per world), 
 round (world published -> last result, over the rounds run; median / p95 over worlds) and
 its ratio to the floor's, robot CPU per robot per round (user + system of the robot
 processes from ``/proc/<pid>/stat`` between the first world and the last result, over the
-robots and rounds), messages, bytes and resends. The machine's load (``uptime``) is printed
-beside each phase: the figures swing with it.
+robots and rounds; split by thread: the executor's, which takes, decodes and checks every
+received state, DDS's own, and the allocation worker's), messages, bytes and resends. The
+machine's load (``uptime``) is printed beside each phase: the figures swing with it.
 """
 
 from __future__ import annotations
