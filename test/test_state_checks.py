@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from gaca_ros.core.algorithms import make_allocator
 from gaca_ros.core.generate import paper_worlds
 from gaca_ros.core.interface import AgentState, readonly
+from gaca_ros.core import state_checks
 from gaca_ros.core.state_checks import StateError, check_state
 from gaca_ros.core.topology import adjacency_from_edges, topology_edges
 from gaca_ros.core.world import World
@@ -178,3 +179,27 @@ def test_a_state_that_passes_never_makes_gaca_raise_or_conflict(mutate: Mutation
     routes = [task for agent in honest for task in agent.route()]
     assert len(routes) == len(set(routes))  # no task in two honest robots' routes
 
+
+
+def _numbers_every_run(z: list[int], o: list[int]) -> bool:
+    """The rule of ``o`` spelled out: each owner's (or unassigned run's) orders are
+    0..k-1 once each, and an unassigned run's id names its smallest task."""
+    runs: dict[int, list[int]] = {}
+    for label, order in zip(z, o):
+        runs.setdefault(label, []).append(order)
+    return all(sorted(orders) == list(range(len(orders))) for orders in runs.values()) and \
+        all(z.index(label) == -1 - label for label in runs if label < 0)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.integers(1, 8).flatmap(lambda m: st.tuples(
+    st.lists(st.integers(-m, 2), min_size=m, max_size=m),
+    st.lists(st.integers(0, m - 1), min_size=m, max_size=m))))
+def test_the_vectorised_order_check_is_the_rule_it_states(lists):
+    z, o = lists
+    try:
+        state_checks._gaca_encoding("lists", np.array(z), np.array(o))
+        passed = True
+    except StateError:
+        passed = False
+    assert passed == _numbers_every_run(z, o)
