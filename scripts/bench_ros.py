@@ -6,6 +6,7 @@ paper's protocol (40-80 tasks each):
 
     .venv/bin/python scripts/bench_ros.py --worlds 4 --algorithms gaca,cbba-minsum
     .venv/bin/python scripts/bench_ros.py --agents 50 --robots-per-process 5 --worlds 2
+    .venv/bin/python scripts/bench_ros.py --worlds 3 --signed   # what signing adds
 
 Each algorithm runs in a fleet of its own (robots + coordinator; the oracle only with
 ``--oracle``, since its MILP solves compete for the same cores), followed in the same
@@ -44,6 +45,7 @@ from gaca_ros.ros.fleet_spec import FleetError, NodeSpec
 from gaca_ros.ros.netns import dds_env, isolation
 from gaca_ros.ros.supervise import FleetProcess, start_node, stop_processes
 from gaca_ros.solve import ORACLE_LABEL, RunSettings, solve_world
+from gaca_ros.trust import create_keystore
 
 _TICKS = os.sysconf("SC_CLK_TCK")
 
@@ -159,9 +161,11 @@ def _same_as_in_process(records, inproc) -> int:
                for r in records)
 
 
-def bench_algorithm(label: str, worlds, args: argparse.Namespace,
-                    settings: RunSettings) -> dict[str, float]:
-    """One fleet run of ``label`` and its floor; prints and returns the figures."""
+def bench_algorithm(label: str, worlds, args: argparse.Namespace, settings: RunSettings,
+                    keystore: Path | None = None) -> dict[str, float]:
+    """One fleet run of ``label`` and its floor; prints and returns the figures. With a
+    ``keystore`` every node seals and checks what it sends and hears, and the floor (which
+    does not sign) is left out."""
     labels = [label, *([ORACLE_LABEL] if args.oracle else [])]
     sampler = CpuSampler()
     load_before = _load()
@@ -170,7 +174,7 @@ def bench_algorithm(label: str, worlds, args: argparse.Namespace,
         run_dir = None if args.logs is None else Path(args.logs) / label
         summary = run_ros_experiment(worlds, labels, out, FleetConfig(
             settings=settings, robots_per_process=args.robots_per_process, timeout=3600.0,
-            isolation="netns", run_dir=run_dir), monitor=sampler)
+            isolation="netns", run_dir=run_dir, keystore=keystore), monitor=sampler)
     records = [r for r in summary.records if r.algorithm == label]
     inproc = {w.name: solve_world(w, label, settings) for w in worlds}
     rounds = [r.extra["ros"]["rounds"] for r in records]
@@ -185,7 +189,8 @@ def bench_algorithm(label: str, worlds, args: argparse.Namespace,
                       for kind in THREAD_KINDS)
     state_bytes = round(sent_bytes / max(1, messages))
 
-    print(f"\n{label}: {sum(r.converged for r in records)}/{len(records)} converged, "
+    print(f"\n{label}{' (keystore: states sealed and checked)' if keystore else ''}: "
+          f"{sum(r.converged for r in records)}/{len(records)} converged, "
           f"{_same_as_in_process(records, inproc)}/{len(records)} identical to in-process "
           f"(routes, cost, iterations); rounds run per world "
           f"{statistics.median(rounds):.0f} median; {load_before} before the fleet")
@@ -203,15 +208,17 @@ def bench_algorithm(label: str, worlds, args: argparse.Namespace,
           f"median; in-process {statistics.median(r.seconds for r in inproc.values()):.3f} s;"
           f" startup {summary.startup_seconds or float('nan'):.1f} s", flush=True)
 
+    figures = {"round_median": statistics.median(per_round),
+               "round_p95": _pct(per_round, 0.95), "cpu": cpu}
+    if keystore is not None:
+        return figures
     load_floor = _load()
     floor = run_floor(robots=args.agents, robots_per_process=args.robots_per_process,
                       payload_bytes=state_bytes, rounds=args.floor_rounds)
     floor_round = [s for proc in floor for s in proc["round_seconds"]]
     floor_cpu = sum(p["cpu_seconds"] for p in floor) / (args.agents * args.floor_rounds)
-    figures = {
-        "round_median": statistics.median(per_round), "round_p95": _pct(per_round, 0.95),
-        "floor_median": statistics.median(floor_round), "floor_p95": _pct(floor_round, 0.95),
-        "cpu": cpu, "floor_cpu": floor_cpu}
+    figures.update(floor_median=statistics.median(floor_round),
+                   floor_p95=_pct(floor_round, 0.95), floor_cpu=floor_cpu)
     print(f"  floor ({args.floor_rounds} rounds of {state_bytes} B, {load_floor}): round "
           f"median {1e3 * figures['floor_median']:.1f} ms, p95 {1e3 * figures['floor_p95']:.1f}"
           f"; CPU per robot per round {1e3 * floor_cpu:.1f} ms; resends "
@@ -237,6 +244,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--time-limit", type=float, default=10.0,
                    help="oracle time limit per world in seconds (default 10)")
     p.add_argument("--seed", type=int, default=0, help="world seed (default 0)")
+    p.add_argument("--signed", action="store_true",
+                   help="also run each algorithm with a keystore (every state sealed and "
+                   "checked) and print what signing adds per round")
     p.add_argument("--logs", help="keep each fleet's parameter files and logs in "
                    "LOGS/<algorithm> (a new directory; default: not kept)")
     args = p.parse_args(argv)
@@ -250,7 +260,16 @@ def main(argv: list[str] | None = None) -> int:
           f"robot process(es) of {args.robots_per_process}; {os.cpu_count()} CPUs, {_load()}")
     signal.signal(signal.SIGTERM, _interrupt)  # stop the fleets as Ctrl-C does
     for label in labels:
-        bench_algorithm(label, worlds, args, settings)
+        plain = bench_algorithm(label, worlds, args, settings)
+        if not args.signed:
+            continue
+        with tempfile.TemporaryDirectory(prefix="gaca-bench-keys-") as keys:
+            keystore = create_keystore(Path(keys) / "keystore", robots=args.agents)
+            signed = bench_algorithm(label, worlds, args, settings, keystore=keystore)
+        print(f"  SIGNING adds: CPU per robot per round "
+              f"{100 * (signed['cpu'] / plain['cpu'] - 1):+.1f}% "
+              f"({1e3 * plain['cpu']:.1f} -> {1e3 * signed['cpu']:.1f} ms), round median "
+              f"{100 * (signed['round_median'] / plain['round_median'] - 1):+.1f}%", flush=True)
     return 0
 
 
