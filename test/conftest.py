@@ -10,6 +10,7 @@ concurrent sessions on one machine never hear each other.
 from __future__ import annotations
 
 import os
+import signal
 import tempfile
 import time
 from typing import Callable, Iterator
@@ -26,6 +27,11 @@ def pytest_configure(config: pytest.Config) -> None:
     global _ISOLATION
     _ISOLATION = isolate_current_thread()
     os.environ.setdefault("ROS_LOG_DIR", tempfile.mkdtemp(prefix="gaca-test-roslog-"))
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        # started as a background job (``cmd &``, nohup from a script): the shell ignores
+        # SIGINT there, and every process a test starts would inherit that, so the tests of
+        # Ctrl-C would press a key nobody listens to
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_report_header(config: pytest.Config) -> str:
