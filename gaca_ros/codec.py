@@ -85,8 +85,7 @@ class Codec:
             raise CodecError("nan", str(exc)) from None
 
     def _parse(self, kind: str, text: str | bytes, max_bytes: int) -> dict[str, Any]:
-        if len(text) > max_bytes:
-            raise CodecError("size", f"{len(text)} bytes > limit {max_bytes}")
+        check_size(text, max_bytes)
         try:
             data = _loads(text.decode() if isinstance(text, bytes) else text)
         except CodecError:
@@ -250,6 +249,12 @@ class Codec:
         return OracleMessage(world_id=d["world_id"], world=d["world"], cost=d["cost"],
                              optimal=d["optimal"], gap=d["gap"], routes=routes,
                              seconds=d["seconds"], solver=d["solver"], error=d["error"])
+
+
+def check_size(text: str | bytes, max_bytes: int) -> None:
+    """Refuse (``size``) a text longer than ``max_bytes``, before any work is spent on it."""
+    if len(text) > max_bytes:
+        raise CodecError("size", f"{len(text)} bytes > limit {max_bytes}")
 
 
 def _reject_constant(name: str) -> Any:

@@ -301,6 +301,7 @@ def test_an_oversized_state_between_worlds_is_not_kept_for_the_next(ros_context)
         robot._on_state(String(data="x" * (limit + 1)))
         robot._on_state(String(data='{"kind": "state"}'))
         assert list(robot._early) == ['{"kind": "state"}']
+        assert robot._early_dropped == {"size": 1}  # counted in the next world's result
     finally:
         robot.destroy_node()
 

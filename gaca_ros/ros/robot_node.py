@@ -224,6 +224,7 @@ class RobotNode(Node):
             self.get_logger().error(f"allocation job failed: {exc!r}")))
 
         self._early: deque[str] = self._early_memory()
+        self._early_dropped: Counter[str] = Counter()  # reason -> states dropped between worlds
         self._peers: set[int] = set()  # robots heard in any world (DDS has matched them)
 
     def destroy_node(self) -> None:
@@ -277,7 +278,9 @@ class RobotNode(Node):
         peers = frozenset(self._peers)
         self._worker.submit(lambda: self._start(run, peers))
         early, self._early = self._early, self._early_memory()
-        run.received += len(early)
+        dropped, self._early_dropped = self._early_dropped, Counter()
+        run.received += len(early) + sum(dropped.values())
+        run.dropped.update(dropped)
         for text in early:  # offered after the start job, in arrival order; they passed
             RobotNode._take_state(self, text, early=True)  # any receive-side injection
 
@@ -298,12 +301,13 @@ class RobotNode(Node):
         """
         run = self._run
         if run is None:
-            limit = self.params.max_message_bytes
-            if len(text) > limit:  # never kept for a world that would refuse it anyway
-                log_rejected("state", CodecError("size", f"{len(text)} bytes > limit {limit}"),
-                             node=self)
-            else:
-                self._early.append(text)
+            try:  # an oversized text is never kept for a world that would refuse it anyway
+                codec.check_size(text, self.params.max_message_bytes)
+            except CodecError as exc:
+                log_rejected("state", exc, node=self)
+                self._early_dropped[exc.reason] += 1  # counted in the next world's result
+                return
+            self._early.append(text)
             return
         world = run.world
         try:
