@@ -7,9 +7,10 @@ and opens every neighbour's. Two seals are measured: the MAC vector robots' stat
 (``gaca/mac1``: a body digest, one keyed-BLAKE2b tag per receiver, each receiver checking
 its own) and, for comparison, an Ed25519 signature per state (``gaca/sig1``, what a
 version-1 keystore does and what worlds and results carry). This script replays real GACA
-and CBBA runs on paper-protocol worlds in one process, timing robot 0 only (it runs first
-in each phase, so it pays for GACA's shared tables as a lone robot process does), and
-prints each seal's work as a share of that round's CPU, and the bytes it adds. DDS and
+and CBBA runs on paper-protocol worlds in one process with ``profile_round.py``'s replay
+(robot 0 timed only, on its own copy of the world, so it pays for GACA's per-world tables
+as a lone robot process does), and prints each seal's work as a share of that round's CPU,
+and the bytes it adds. DDS and
 rclpy costs (serialising, the executor, callbacks) are left out of the baseline, so the
 shares are overestimates. Prints figures, asserts nothing:
 
@@ -23,18 +24,17 @@ import statistics
 import sys
 import tempfile
 import time
+from collections import Counter
 from dataclasses import dataclass, field
+from pathlib import Path
 
-from gaca_ros import codec
-from gaca_ros.codec import StateMessage
-from gaca_ros.core.algorithms import make_allocator
 from gaca_ros.core.generate import paper_worlds
-from gaca_ros.core.simulator import default_max_rounds
-from gaca_ros.core.state_checks import check_state
-from gaca_ros.core.topology import world_adjacency
 from gaca_ros.trust import Keystore, Trust, create_keystore, robot_identity
 
-OPTIONS = {"gaca": {}, "cbba": {"score": "minsum"}}
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from profile_round import replay as replay_rounds  # noqa: E402  (the same round, timed)
+
+LABELS = ("gaca", "cbba-minsum")
 #: The seals compared: name -> how robot ``i`` of ``n`` seals a state.
 SEALS = {"mac": lambda trust, text, n: trust.seal_to_robots(text, range(n)),
          "ed25519": lambda trust, text, n: trust.seal(text)}
@@ -50,52 +50,30 @@ class Cost:
     sealed_bytes: dict[str, int] = field(default_factory=lambda: dict.fromkeys(SEALS, 0))
 
 
-def replay(world, algorithm: str, trusts: list[Trust]) -> Cost:
-    """Robot 0's round CPU without sealing and its sealing CPU, summed over one run."""
-    adj = world_adjacency(world, "full")
-    agents = [make_allocator(algorithm, world, i, adjacency=adj, **OPTIONS[algorithm])
-              for i in range(world.n_agents)]
-    n, m = world.n_agents, world.n_tasks
+def replay(world, label: str, trusts: list[Trust]) -> Cost:
+    """Robot 0's round CPU without sealing and its sealing CPU, summed over one run: it
+    seals its own state and opens every neighbour's, under each seal."""
     cost = Cost()
     clock = time.process_time
-    for round_ in range(1, default_max_rounds(world, adj) + 1):
-        texts: list[str] = []
-        sealed: dict[str, list[str]] = {name: [] for name in SEALS}
-        for i, agent in enumerate(agents):
+    n = world.n_agents
+
+    def seal_round(texts: list[str]) -> None:
+        cost.plain_bytes += len(texts[0])
+        for name, seal in SEALS.items():
             t0 = clock()
-            agent.local_step()
-            text = codec.encode_state(StateMessage("bench", round_, agent.outgoing_state()),
-                                      n_agents=n, n_tasks=m)
-            if i == 0:
-                cost.base += clock() - t0
-                cost.plain_bytes += len(text)
-            for name, seal in SEALS.items():
-                t0 = clock()
-                sealed[name].append(seal(trusts[i], text, n))
-                if i == 0:
-                    cost.seal[name] += clock() - t0
-                    cost.sealed_bytes[name] += len(sealed[name][-1])
-            texts.append(text)
-        for name, envelopes in sealed.items():
+            own = seal(trusts[0], texts[0], n)
+            cost.seal[name] += clock() - t0
+            cost.sealed_bytes[name] += len(own)
+            envelopes = [seal(trusts[i], text, n) for i, text in enumerate(texts) if i]
             t0 = clock()
-            for envelope in envelopes[1:]:
+            for envelope in envelopes:
                 signer, _ = trusts[0].open(envelope)
                 trusts[0].admit(signer, "state", {"sender": int(signer.split("/")[1])})
             cost.seal[name] += clock() - t0
-        t0 = clock()
-        received = []
-        for text in texts[1:]:
-            msg = codec.decode_state(text, world_id="bench", algorithm=algorithm, n_agents=n,
-                                     n_tasks=m)
-            check_state(msg.state, n, m)
-            received.append(msg.state)
-        agents[0].incoming_states(received)
-        cost.base += clock() - t0
-        for i, agent in enumerate(agents[1:], start=1):
-            agent.incoming_states([agents[0].outgoing_state()] +
-                                  [s for j, s in enumerate(received, start=1) if j != i])
-        if all(agent.converged() for agent in agents):
-            break
+
+    spent: Counter[str] = Counter()
+    replay_rounds(world, label, spent, on_round=seal_round)
+    cost.base = sum(spent.values())
     return cost
 
 
@@ -129,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(worlds)} paper worlds x {args.agents} agents (tasks "
           f"{min(w.n_tasks for w in worlds)}-{max(w.n_tasks for w in worlds)}); a 4 kB text "
           f"(CPU): {per_text(trusts, args.agents)}")
-    for algorithm in OPTIONS:
+    for algorithm in LABELS:
         costs = [replay(world, algorithm, trusts) for world in worlds]
         for name in SEALS:
             shares = [100 * c.seal[name] / c.base for c in costs]

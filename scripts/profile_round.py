@@ -39,9 +39,12 @@ COMPONENTS = ("local_step", "outgoing_state", "encode", "decode", "check_state",
 
 
 def replay(world: World, label: str, spent: Counter[str],
-           profiler: cProfile.Profile | None = None) -> int:
+           profiler: cProfile.Profile | None = None,
+           on_round: Callable[[list[str]], None] | None = None) -> int:
     """Run ``world`` with ``label`` to convergence, adding robot 0's CPU per component to
-    ``spent`` (and its calls to ``profiler``); the number of rounds run."""
+    ``spent`` (and its calls to ``profiler``); the number of rounds run. ``on_round`` gets
+    every round's encoded states (robot 0's first), untimed, for work measured on top
+    (``bench_trust.py`` seals and opens them)."""
     algorithm, settings = label_settings(label, RunSettings())
     options = algorithm_options(algorithm, settings)
     adj = world_adjacency(world, "full")
@@ -68,16 +71,18 @@ def replay(world: World, label: str, spent: Counter[str],
             agent.local_step()
         states = [timed("outgoing_state", agents[0].outgoing_state),
                   *(agent.outgoing_state() for agent in agents[1:])]
-        timed("encode", lambda: codec.encode_state(StateMessage("bench", rounds, states[0]),
-                                                   n_agents=n, n_tasks=m))
-        texts = [codec.encode_state(StateMessage("bench", rounds, st), n_agents=n, n_tasks=m)
-                 for st in states[1:]]
+        texts = [str(timed("encode", lambda: codec.encode_state(
+            StateMessage("bench", rounds, states[0]), n_agents=n, n_tasks=m)))]
+        texts += [codec.encode_state(StateMessage("bench", rounds, st), n_agents=n, n_tasks=m)
+                  for st in states[1:]]
         received = [timed("decode", lambda t=t: codec.decode_state(
             t, world_id="bench", algorithm=algorithm, n_agents=n, n_tasks=m)).state
-            for t in texts]
+            for t in texts[1:]]
         for state in received:
             timed("check_state", lambda s=state: check_state(s, n, m))
         timed("incoming_states", lambda: agents[0].incoming_states(received))
+        if on_round is not None:
+            on_round(texts)
         for i, agent in enumerate(agents[1:], start=1):
             agent.incoming_states([st for j, st in enumerate(states) if j != i])
         if all(agent.converged() for agent in agents):
