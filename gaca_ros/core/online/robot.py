@@ -371,9 +371,8 @@ class OnlineRobot:
 
     def _knowledge(self) -> Knowledge:
         if self._snapshot is None:
-            done, cancelled = self._done, self._cancelled
-            open_tasks = {key: task for key, task in self._tasks.items()
-                          if key not in done and key not in cancelled}
+            open_ids = self._open()
+            open_tasks = {key: task for key, task in self._tasks.items() if key in open_ids}
             self._snapshot = Knowledge(self._version, MappingProxyType(open_tasks),
                                        MappingProxyType(dict(self._done)),
                                        frozenset(self._cancelled))
