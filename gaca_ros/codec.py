@@ -280,9 +280,10 @@ def _loads(text: str) -> Any:
     or ``float`` range) goes to the standard decoder, which accepts or refuses it with the
     same reasons as before. The states of every round are most of a robot's receive CPU.
     """
-    if _LONG_NUMBER not in text.encode("utf-8", "surrogatepass").translate(_DIGITS):
+    raw = text.encode("utf-8", "surrogatepass")  # a lone surrogate fails orjson either way
+    if _LONG_NUMBER not in raw.translate(_DIGITS):
         try:
-            return orjson.loads(text)
+            return orjson.loads(raw)  # the bytes encoded once, for the scan and the parse
         except orjson.JSONDecodeError:
             pass
     return _DECODER.decode(text)
