@@ -20,14 +20,18 @@ from functools import cache
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-import orjson
+try:  # optional speed-ups (the lock installs both); without them the standard library
+    import orjson  # parses and the node walk checks, to the same verdicts
+except ImportError:  # pragma: no cover
+    orjson = None  # type: ignore[assignment]
 
 from gaca_ros.core.interface import AgentState
 from gaca_ros.core.world import DEFAULT_MAX_AGENTS, DEFAULT_MAX_TASKS, World
 from gaca_ros.messages import (DEFAULT_MAX_BYTES, MESSAGE_KINDS, REASONS, CodecError,
                                Counters, OracleMessage, ResultMessage, StateMessage,
                                WorldMessage)
-from gaca_ros.schema import Ctx, Node, compile_schema, default_schema_dir, json_type
+from gaca_ros.schema import (REFUSED, Ctx, Node, compile_schema, default_schema_dir, json_type,
+                             native_decoder)
 
 __all__ = ["DEFAULT_MAX_BYTES", "MESSAGE_KINDS", "REASONS", "Codec", "CodecError", "Counters",
            "OracleMessage", "ResultMessage", "StateMessage", "WorldMessage", "default_codec",
@@ -78,11 +82,16 @@ class Codec:
     def _encode(self, kind: str, data: dict[str, Any], ctx: Ctx) -> str:
         entry = self._kinds[kind]
         wire = entry.node.encode({"kind": kind, "v": entry.version, **data}, ctx)
-        entry.node.decode(wire, ctx)  # what we send must pass the receivers' checks
         try:
-            return json.dumps(wire, separators=(",", ":"), allow_nan=False)
-        except ValueError as exc:
+            text = json.dumps(wire, separators=(",", ":"), allow_nan=False)
+        except (ValueError, TypeError) as exc:
+            entry.node.decode(wire, ctx)  # names the field at fault
+            if isinstance(exc, TypeError):
+                raise
             raise CodecError("nan", str(exc)) from None
+        if self._native(kind, text, ctx) is None:  # what we send must pass the receivers'
+            entry.node.decode(wire, ctx)  # checks: natively, else by the nodes, which say why
+        return text
 
     def _parse(self, kind: str, text: str | bytes, max_bytes: int) -> dict[str, Any]:
         check_size(text, max_bytes)
@@ -105,6 +114,16 @@ class Codec:
     def _check(self, kind: str, data: dict[str, Any], ctx: Ctx) -> dict[str, Any]:
         return self._kinds[kind].node.decode(data, ctx)
 
+    def _native(self, kind: str, text: str | bytes, ctx: Ctx) -> dict[str, Any] | None:
+        """``text`` parsed and checked in one native pass (:func:`~gaca_ros.schema.
+        native_decoder`), or ``None`` when that pass refuses it or cannot run: then
+        :meth:`_parse` and :meth:`_check` decide, and name the reason."""
+        decode = native_decoder(self._kinds[kind].node, ctx)
+        if decode is None:
+            return None
+        value = decode(text)
+        return None if value is REFUSED else value
+
     def _payload_ctx(self, algorithm: str, n_agents: int, n_tasks: int) -> Ctx:
         return Ctx(agents=n_agents, tasks=n_tasks, payload=self._payloads.get(algorithm))
 
@@ -120,10 +139,21 @@ class Codec:
                     max_bytes: int = DEFAULT_MAX_BYTES) -> dict[str, Any]:
         """Validate a message of ``kind``; its fields, converted as the schema says.
         ``ctx`` may be computed from the parsed fields (sizes a message states itself)."""
+        if not callable(ctx):
+            check_size(text, max_bytes)
+            native = self._native(kind, text, ctx or Ctx())
+            if native is not None:
+                return native
         data = self._parse(kind, text, max_bytes)
         if callable(ctx):
             ctx = ctx(data)
         return self._check(kind, data, ctx or Ctx())
+
+    def checks_natively(self, kind: str, algorithm: str, n_agents: int, n_tasks: int) -> bool:
+        """Whether messages of ``kind`` in such a world are checked by the native pass
+        (msgspec installed and the schema expressible), not by the node walk alone."""
+        ctx = self._payload_ctx(algorithm, n_agents, n_tasks)
+        return native_decoder(self._kinds[kind].node, ctx) is not None
 
     def payload_ctx(self, algorithm: str, n_agents: int | None, n_tasks: int | None) -> Ctx:
         """The context that checks an allocator state of ``algorithm`` and these sizes."""
@@ -164,17 +194,17 @@ class Codec:
                      n_agents: int, n_tasks: int,
                      max_bytes: int = DEFAULT_MAX_BYTES) -> StateMessage:
         """Decode a state of world ``world_id``; cheap checks (world, algorithm, sender)
-        come before the full schema, because states of other worlds are routine."""
-        data = self._parse("state", text, max_bytes)
-        if data.get("world_id") != world_id:
-            raise CodecError("world_id", f"state of world {data.get('world_id')!r}")
-        if data.get("algorithm") != algorithm:
-            raise CodecError("algorithm", f"state of algorithm {data.get('algorithm')!r}, "
-                             f"the world runs '{algorithm}'")
-        sender = data.get("sender")
-        if type(sender) is int and not 0 <= sender < n_agents:
-            raise CodecError("sender", f"sender {sender} outside 0..{n_agents - 1}")
-        d = self._check("state", data, self._payload_ctx(algorithm, n_agents, n_tasks))
+        come before the full schema, because states of other worlds are routine. A state
+        the native pass accepts meets the same checks in the same order, after it."""
+        check_size(text, max_bytes)
+        ctx = self._payload_ctx(algorithm, n_agents, n_tasks)
+        d = self._native("state", text, ctx)
+        if d is not None:
+            _state_of(d, world_id, algorithm, n_agents)
+        else:
+            data = self._parse("state", text, max_bytes)
+            _state_of(data, world_id, algorithm, n_agents)
+            d = self._check("state", data, ctx)
         state = AgentState(algorithm=d["algorithm"], sender=d["sender"], step=d["step"],
                            z=d["z"], y=d["y"], s=d["s"], o=d["o"], done=d["done"],
                            payload=d["payload"])
@@ -251,6 +281,19 @@ class Codec:
                              seconds=d["seconds"], solver=d["solver"], error=d["error"])
 
 
+def _state_of(data: Mapping[str, Any], world_id: str, algorithm: str, n_agents: int) -> None:
+    """Refuse a state of another world (``world_id``) or algorithm, or from a sender
+    outside the world, before its schema is looked at."""
+    if data.get("world_id") != world_id:
+        raise CodecError("world_id", f"state of world {data.get('world_id')!r}")
+    if data.get("algorithm") != algorithm:
+        raise CodecError("algorithm", f"state of algorithm {data.get('algorithm')!r}, "
+                         f"the world runs '{algorithm}'")
+    sender = data.get("sender")
+    if type(sender) is int and not 0 <= sender < n_agents:
+        raise CodecError("sender", f"sender {sender} outside 0..{n_agents - 1}")
+
+
 def check_size(text: str | bytes, max_bytes: int) -> None:
     """Refuse (``size``) a text longer than ``max_bytes``, before any work is spent on it."""
     if len(text) > max_bytes:
@@ -280,6 +323,8 @@ def _loads(text: str) -> Any:
     or ``float`` range) goes to the standard decoder, which accepts or refuses it with the
     same reasons as before. The states of every round are most of a robot's receive CPU.
     """
+    if orjson is None:
+        return _DECODER.decode(text)
     raw = text.encode("utf-8", "surrogatepass")  # a lone surrogate fails orjson either way
     if _LONG_NUMBER not in raw.translate(_DIGITS):
         try:

@@ -6,6 +6,13 @@ of nodes that check fields with exact type tests and check numeric lists in one 
 numpy pass (lengths against the message's world, NaN rejected, ``+inf`` allowed where the
 schema says so and sent as ``null``). ``msg_schemas/README.md`` documents the JSON Schema
 subset and the ``x-`` extensions; an unknown keyword is an error, never ignored.
+
+The native path. The same tree also builds, per world size, a msgspec type that checks a
+message in C while parsing it (:func:`native_decoder`): for the states every robot takes
+19 times a round that is a tenth of the node walk's CPU. A native type never accepts what
+the nodes refuse; it may refuse more (a construct it cannot express exactly, an integer
+beyond 64 bits in a float list), and whatever it refuses goes to the node walk, which
+decides and names the reason. So the native path changes the cost, never a verdict.
 """
 
 from __future__ import annotations
@@ -13,10 +20,17 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from types import GenericAlias
+from typing import Annotated, Any, Callable, Literal, Mapping, Optional, Union
 
 import numpy as np
+
+try:  # the native path is optional: without msgspec the node walk checks every message
+    import msgspec
+except ImportError:  # pragma: no cover - the lock installs it
+    msgspec = None  # type: ignore[assignment]
 
 from gaca_ros.core.world import DEFAULT_MAX_AGENTS, DEFAULT_MAX_TASKS, World, WorldError
 from gaca_ros.core.world import world_from_dict
@@ -51,6 +65,35 @@ _NDARRAY_KEYS = {"dtype", "length", "inf", "numpy", "below"}
 #: Numeric lists up to this long are checked in plain Python (see ``_NdArray``).
 SMALL_LIST = 16
 _INT64 = 2**63
+#: What a native type's decoded value goes through to become what ``decode`` returns
+#: (``None``: it already is).
+Convert = Optional[Callable[[Any], Any]]
+
+
+class NoNativeType(ValueError):
+    """A schema construct msgspec cannot check exactly as the node does."""
+
+
+def _meta(typ: Any, **constraints: Any) -> Any:
+    """``typ`` under msgspec constraints (those given as ``None`` left out)."""
+    given = {k: v for k, v in constraints.items() if v is not None}
+    return Annotated[typ, msgspec.Meta(**given)] if given else typ
+
+
+def _nullable(typ: Any, convert: Convert, types: tuple[type, ...] | None) -> tuple[Any, Convert]:
+    """``typ`` or ``null`` when the schema's types allow ``null`` (the conversion passes
+    ``null`` through)."""
+    if types is None or type(None) not in types:
+        return typ, convert
+    if convert is None:
+        return Optional[typ], None
+    inner = convert
+    return Optional[typ], lambda value: None if value is None else inner(value)
+
+
+def _frozen(arr: np.ndarray) -> np.ndarray:
+    arr.setflags(write=False)
+    return arr
 
 
 class Node:
@@ -69,6 +112,12 @@ class Node:
 
     def encode(self, value: Any, ctx: Ctx) -> Any:
         return value
+
+    def native(self, ctx: Ctx) -> tuple[Any, Convert]:
+        """A msgspec type that accepts no value :meth:`decode` refuses under ``ctx``, and
+        the conversion of what it decodes to what :meth:`decode` returns. Raises
+        :class:`NoNativeType` for a subtree it cannot express (see the module docstring)."""
+        raise NoNativeType(f"{type(self).__name__} has no native type")
 
 
 class _Basic(Node):
@@ -121,6 +170,37 @@ class _Basic(Node):
         self.check(value, ctx)
         return value
 
+    def native(self, ctx: Ctx) -> tuple[Any, Convert]:
+        exact = [self.const] if self.has_const else self.enum
+        if exact is not None:  # a literal, checked by the nodes' own test at build time
+            for value in exact:
+                if type(value) not in (str, int) or (type(value) is int and
+                                                      self.types is not None and
+                                                      int not in self.types):
+                    raise NoNativeType(f"literal {value!r}")
+                self.check(value, ctx)
+            return Literal[tuple(exact)], None
+        if self.types is None:
+            if any(v is not None for v in (self.minimum, self.maximum, self.min_len,
+                                           self.max_len, self.index)):
+                raise NoNativeType("constraints without a type")
+            return Any, None
+        low, high, below = self.minimum, self.maximum, None
+        size = ctx.size(self.index) if self.index is not None else None
+        if size is not None:  # an index: 0 <= value < size
+            low, below = max(0, low) if low is not None else 0, size
+        options = []
+        for kind in self.types:
+            if kind is int or kind is float:
+                options.append(_meta(kind, ge=low, le=high, lt=below))
+            elif kind is str:
+                options.append(_meta(str, min_length=self.min_len, max_length=self.max_len))
+            elif kind is bool or kind is type(None):
+                options.append(None if kind is type(None) else bool)
+            else:
+                raise NoNativeType(f"a {kind.__name__} without its own node")
+        return Union[tuple(options)], None
+
 
 class _Object(_Basic):
     def __init__(self, spec: Mapping[str, Any], compile_: Callable[[Any], Node]) -> None:
@@ -170,6 +250,42 @@ class _Object(_Basic):
                     raise exc.at(key) from None
         return out
 
+    def native(self, ctx: Ctx) -> tuple[Any, Convert]:
+        if not self.props and isinstance(self.extra, Node):  # a map of checked values
+            value_type, convert_value = self.extra.native(ctx)
+            if convert_value is None:
+                return _nullable(GenericAlias(dict, (str, value_type)), None, self.types)
+            each = convert_value
+            return _nullable(GenericAlias(dict, (str, value_type)),
+                             lambda value: {k: each(v) for k, v in value.items()}, self.types)
+        if self.extra is not False:  # the nodes keep unknown fields; a struct would not
+            raise NoNativeType("an object open to unknown fields")
+        fields: list[tuple[Any, ...]] = []
+        converts: list[tuple[str, Callable[[Any], Any]]] = []
+        for key in sorted(self.required | self.props.keys()):
+            node = self.props.get(key)
+            typ, convert = node.native(ctx) if node is not None else (Any, None)
+            if key in self.required:
+                fields.append((key, typ))
+            else:
+                fields.append((key, Union[typ, msgspec.UnsetType], msgspec.UNSET))
+            if convert is not None:
+                converts.append((key, convert))
+        struct = msgspec.defstruct("Object", fields, kw_only=True, forbid_unknown_fields=True)
+        as_dict, unset = msgspec.structs.asdict, msgspec.UNSET
+        optional = len(fields) > len(self.required)
+
+        def to_dict(value: Any) -> dict[str, Any]:
+            out = as_dict(value)
+            if optional:
+                out = {k: v for k, v in out.items() if v is not unset}
+            for key, convert in converts:
+                if key in out:
+                    out[key] = convert(out[key])
+            return out
+
+        return _nullable(struct, to_dict, self.types)
+
 
 class _Array(_Basic):
     def __init__(self, spec: Mapping[str, Any], compile_: Callable[[Any], Node]) -> None:
@@ -202,6 +318,15 @@ class _Array(_Basic):
             return value
         assert self.items is not None
         return [self.items.encode(item, ctx) for item in value]
+
+    def native(self, ctx: Ctx) -> tuple[Any, Convert]:
+        item_type, convert_item = self.items.native(ctx) if self.items else (Any, None)
+        typ = _meta(GenericAlias(list, (item_type,)), min_length=self.min_items,
+                    max_length=self.max_items)
+        if convert_item is None:
+            return _nullable(typ, None, self.types)
+        each = convert_item
+        return _nullable(typ, lambda value: [each(v) for v in value], self.types)
 
 
 class _NdArray(_Basic):
@@ -296,6 +421,35 @@ class _NdArray(_Basic):
         arr.setflags(write=False)
         return arr
 
+    def native(self, ctx: Ctx) -> tuple[Any, Convert]:
+        int64 = _meta(int, ge=-_INT64, le=_INT64 - 1)
+        if self.is_float:  # a plain list keeps integers as the nodes do; an array does not
+            item = float if self.numpy else Union[int64, float]
+        else:
+            size = ctx.size(self.below) if self.below is not None else None
+            item = int64 if size is None else _meta(int, ge=0, lt=size)
+        if self.allow_inf:
+            item = Optional[item]
+        want = ctx.size(self.length)
+        typ = _meta(GenericAlias(list, (item,)), min_length=want, max_length=want)
+        convert: Convert = None
+        if self.numpy and not self.is_float:
+            def convert(value: list) -> np.ndarray:
+                return _frozen(np.array(value, dtype=np.int64))
+        elif self.numpy:
+            def convert(value: list) -> np.ndarray:
+                arr = np.array(value, dtype=np.float64)  # null becomes NaN, then +inf
+                if self.allow_inf:
+                    nulls = np.isnan(arr)
+                    if nulls.any():
+                        arr[nulls] = np.inf
+                return _frozen(arr)
+        elif self.allow_inf:
+            def convert(value: list) -> list:
+                return [math.inf if v is None else v for v in value] if None in value \
+                    else value
+        return _nullable(typ, convert, self.types)
+
     def encode(self, value: Any, ctx: Ctx) -> Any:
         if value is None:
             return None
@@ -334,6 +488,13 @@ class _Payload(Node):
 
     def encode(self, value: Any, ctx: Ctx) -> Any:
         return dict(value) if ctx.payload is None else ctx.payload.encode(dict(value), ctx)
+
+    def native(self, ctx: Ctx) -> tuple[Any, Convert]:
+        if ctx.payload is not None:
+            return ctx.payload.native(ctx)
+        if self.base.types != (dict,):
+            raise NoNativeType("a payload that may be other than an object")
+        return dict[str, Any], None
 
 
 class _WorldField(Node):
@@ -387,6 +548,33 @@ def compile_schema(spec: Mapping[str, Any]) -> Node:
     if "array" in names or "items" in spec:
         return _Array(spec, compile_schema)
     return _Basic(spec)
+
+
+#: What a native decoder returns for a text it refuses.
+REFUSED = object()
+
+
+@lru_cache(maxsize=64)
+def native_decoder(node: Node, ctx: Ctx) -> Callable[[str | bytes], Any] | None:
+    """A function from a message text to what ``node.decode`` returns for it under
+    ``ctx``, or :data:`REFUSED` (then ask the nodes: they decide and say why); ``None``
+    when msgspec is missing or the schema has no native type. Built once per world size."""
+    if msgspec is None:
+        return None
+    try:
+        typ, convert = node.native(ctx)
+        decode = msgspec.json.Decoder(typ).decode
+    except (NoNativeType, TypeError, ValueError):  # a union or bound msgspec does not take
+        return None
+
+    def native(text: str | bytes) -> Any:
+        try:
+            value = decode(text)
+        except (msgspec.MsgspecError, UnicodeError):  # a lone surrogate fails to encode
+            return REFUSED
+        return value if convert is None else convert(value)
+
+    return native
 
 
 def default_schema_dir() -> Path:

@@ -18,6 +18,7 @@ import random
 from collections import Counter
 from typing import Any, Callable
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -346,6 +347,94 @@ def test_every_mutation_is_dropped_for_its_reason_and_nothing_escapes():
     assert sum(tally.values()) == EXAMPLES * KINDS * len(ALGORITHMS)
     assert ALL_REASONS <= set(tally), sorted(ALL_REASONS - set(tally))
     assert tally["accepted"] > 0
+
+
+# ------------------------------------------- the native decoder against the node walk
+
+#: Values a nested mutation puts anywhere in a state: beside WRONG_VALUES, the edges where
+#: msgspec and the nodes could disagree (64-bit bounds, integers where floats go and the
+#: reverse, huge and negative-zero floats, multi-byte text at the length limits).
+EDGE_VALUES = [*WRONG_VALUES, 2**63 - 1, -2**63, -2**63 - 1, 10**400, 1e308, -1e-300, 7,
+               7.0, -7, "\u00e9" * 128, "\u00e9" * 129, "x" * 256, "x" * 257, [0] * M,
+               [0.5] * M, [None] * M, [2**63] * M, [7] * N, list(range(M))]
+
+
+def nested_mutation(obj: Any, rng: random.Random) -> str:
+    """A state with one value deep inside it (payload, relay entries, list items) replaced,
+    removed or joined by an unknown key: the native types check every level."""
+    obj = json.loads(dumps(obj))
+    node, key = obj, None
+    while True:  # walk down to a random value
+        keys = list(node) if isinstance(node, dict) else list(range(len(node)))
+        if not keys:
+            break
+        key = rng.choice(keys)
+        child = node[key]
+        if not isinstance(child, (dict, list)) or not child or rng.random() < 0.3:
+            break
+        node = child
+    action = rng.random()
+    if isinstance(node, dict) and action < 0.15:
+        node.pop(key, None)
+    elif isinstance(node, dict) and action < 0.25:
+        node["unknown"] = 1
+    elif key is not None:
+        node[key] = rng.choice(EDGE_VALUES)
+    return dumps(obj)
+
+
+def decoded(text: str | bytes, algorithm: str) -> tuple[Any, ...]:
+    """What the codec makes of a state: its reason and message, or its every field (arrays
+    with dtype and writability)."""
+    try:
+        msg = codec.decode_state(text, world_id=WORLD_ID, algorithm=algorithm, n_agents=N,
+                                 n_tasks=M, max_bytes=MAX_BYTES)
+    except CodecError as exc:
+        return ("refused", exc.reason, str(exc))
+
+    def plain(value: Any) -> Any:
+        if isinstance(value, np.ndarray):
+            return ("array", value.dtype.str, value.tolist(), value.flags.writeable)
+        if isinstance(value, dict):
+            return {k: plain(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return (type(value).__name__, [plain(v) for v in value])
+        return (type(value).__name__, value)
+
+    state = msg.state
+    return ("accepted", msg.world_id, msg.round, msg.conv, msg.final, msg.stop,
+            msg.converged, plain({"algorithm": state.algorithm, "sender": state.sender,
+                                  "step": state.step, "z": state.z, "y": state.y,
+                                  "s": state.s, "o": state.o, "done": state.done,
+                                  "payload": state.payload}))
+
+
+def test_states_are_checked_natively_for_every_algorithm():
+    for algorithm in ALGORITHMS:
+        assert codec.default_codec().checks_natively("state", algorithm, N, M), algorithm
+
+
+def test_the_native_decoder_gives_every_state_the_node_walks_verdict(monkeypatch):
+    """Over every mutation above and nested ones at the native types' edges, decoding with
+    the native pass gives what the node walk alone gives: the same reason and message for
+    a refusal, the same values, types and arrays for an acceptance."""
+    rng = random.Random(13)
+    cases = []
+    for algorithm in ALGORITHMS:
+        for _ in range(600):
+            template = rng.choice(TEMPLATES[algorithm])
+            if rng.random() < 0.5:
+                text = nested_mutation(template, rng)
+            else:
+                text = MUTATIONS[rng.choice(sorted(MUTATIONS))][0](template, rng)
+            cases.append((text, algorithm))
+    native = [decoded(text, algorithm) for text, algorithm in cases]
+    monkeypatch.setattr(codec, "native_decoder", lambda node, ctx: None)
+    walked = [decoded(text, algorithm) for text, algorithm in cases]
+    for (text, _), got, want in zip(cases, native, walked):
+        assert got == want, text
+    verdicts = Counter(outcome[0] for outcome in walked)
+    assert verdicts["accepted"] > 100 and verdicts["refused"] > 100, verdicts
 
 
 # ----------------------------------------------------------------- a real node

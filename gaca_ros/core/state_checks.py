@@ -12,6 +12,7 @@ entry gets the shape check alone.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -72,24 +73,43 @@ def _gaca_encoding(where: str, z: np.ndarray, o: np.ndarray) -> None:
     """Every route and every unassigned run must be numbered 0..k-1 exactly once, and an
     unassigned run's identifier must name its smallest task (see core.gaca.allocation).
 
-    Run after the range checks, so owners and orders index the world. The k entries of a
-    run number it 0..k-1 exactly once when every order is below k and no (run, order)
-    pair repeats; a run's identifier names its smallest task when that task is in the run
-    and no member comes before it."""
+    Run after the range checks, so owners and orders index the world. The verdict depends
+    on the lists' contents alone and is remembered by them: the committed lists every
+    state of a round carries (its own with the undo applied) are the same for all senders
+    once they agree, so a receiver checks them once a round instead of once a state."""
+    fault = _encoding_fault(np.ascontiguousarray(z, dtype=np.int64).tobytes(),
+                            np.ascontiguousarray(o, dtype=np.int64).tobytes())
+    if fault is not None:
+        raise StateError(f"{where}: {fault}")
+
+
+#: Verdicts remembered: a round's distinct lists are a proposal per sender and the committed
+#: lists, far fewer; the keys hold 16 bytes per task (16 kB a list pair at 1000 tasks).
+ENCODING_MEMORY = 256
+
+
+@lru_cache(maxsize=ENCODING_MEMORY)
+def _encoding_fault(z_bytes: bytes, o_bytes: bytes) -> str | None:
+    """What is wrong with the encoding of lists ``z`` and ``o`` (int64 bytes), if anything.
+
+    The k entries of a run number it 0..k-1 exactly once when every order is below k and
+    no (run, order) pair repeats; a run's identifier names its smallest task when that
+    task is in the run and no member comes before it."""
+    z, o = np.frombuffer(z_bytes, dtype=np.int64), np.frombuffer(o_bytes, dtype=np.int64)
     n = len(z)
     if n == 0:
-        return
+        return None
     labels = z - z.min()
     counts = np.bincount(labels)
     if not ((o < counts[labels]).all() and np.bincount(labels * n + o).max() == 1):
-        raise StateError(f"{where}: the order list o does not number a route 0..k-1")
+        return "the order list o does not number a route 0..k-1"
     unassigned = np.flatnonzero(z < 0)
     named = -1 - z[unassigned]
     wrong = (named > unassigned) | (z[named] != z[unassigned])
     if wrong.any():
         label = int(z[unassigned[np.argmax(wrong)]])
-        raise StateError(f"{where}: unassigned id {label} does not name the "
-                         f"smallest task of its run")
+        return f"unassigned id {label} does not name the smallest task of its run"
+    return None
 
 
 def check_gaca_state(state: AgentState, n_agents: int, n_tasks: int) -> None:
