@@ -82,16 +82,11 @@ class Codec:
     def _encode(self, kind: str, data: dict[str, Any], ctx: Ctx) -> str:
         entry = self._kinds[kind]
         wire = entry.node.encode({"kind": kind, "v": entry.version, **data}, ctx)
+        entry.node.decode(wire, ctx)  # what we send must pass the receivers' checks
         try:
-            text = json.dumps(wire, separators=(",", ":"), allow_nan=False)
-        except (ValueError, TypeError) as exc:
-            entry.node.decode(wire, ctx)  # names the field at fault
-            if isinstance(exc, TypeError):
-                raise
+            return json.dumps(wire, separators=(",", ":"), allow_nan=False)
+        except ValueError as exc:
             raise CodecError("nan", str(exc)) from None
-        if self._native(kind, text, ctx) is None:  # what we send must pass the receivers'
-            entry.node.decode(wire, ctx)  # checks: natively, else by the nodes, which say why
-        return text
 
     def _parse(self, kind: str, text: str | bytes, max_bytes: int) -> dict[str, Any]:
         check_size(text, max_bytes)
