@@ -119,9 +119,6 @@ class Codec:
         value = decode(text)
         return None if value is REFUSED else value
 
-    def _payload_ctx(self, algorithm: str, n_agents: int, n_tasks: int) -> Ctx:
-        return Ctx(agents=n_agents, tasks=n_tasks, payload=self._payloads.get(algorithm))
-
     # -- any kind ---------------------------------------------------------------------
 
     def encode_kind(self, kind: str, data: Mapping[str, Any], ctx: Ctx | None = None) -> str:
@@ -147,7 +144,7 @@ class Codec:
     def checks_natively(self, kind: str, algorithm: str, n_agents: int, n_tasks: int) -> bool:
         """Whether messages of ``kind`` in such a world are checked by the native pass
         (msgspec installed and the schema expressible), not by the node walk alone."""
-        ctx = self._payload_ctx(algorithm, n_agents, n_tasks)
+        ctx = self.payload_ctx(algorithm, n_agents, n_tasks)
         return native_decoder(self._kinds[kind].node, ctx) is not None
 
     def payload_ctx(self, algorithm: str, n_agents: int | None, n_tasks: int | None) -> Ctx:
@@ -183,7 +180,7 @@ class Codec:
                 "conv": [bool(c) for c in msg.conv], "algorithm": st.algorithm,
                 "sender": int(st.sender), "step": int(st.step), "z": st.z, "y": st.y,
                 "s": st.s, "o": st.o, "done": bool(st.done), "payload": st.payload}
-        return self._encode("state", data, self._payload_ctx(st.algorithm, n_agents, n_tasks))
+        return self._encode("state", data, self.payload_ctx(st.algorithm, n_agents, n_tasks))
 
     def decode_state(self, text: str | bytes, *, world_id: str, algorithm: str,
                      n_agents: int, n_tasks: int,
@@ -192,7 +189,7 @@ class Codec:
         come before the full schema, because states of other worlds are routine. A state
         the native pass accepts meets the same checks in the same order, after it."""
         check_size(text, max_bytes)
-        ctx = self._payload_ctx(algorithm, n_agents, n_tasks)
+        ctx = self.payload_ctx(algorithm, n_agents, n_tasks)
         d = self._native("state", text, ctx)
         if d is not None:
             _state_of(d, world_id, algorithm, n_agents)
