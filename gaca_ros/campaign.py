@@ -21,7 +21,7 @@ simulator's does.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Any, Sequence
+from typing import Any, Iterable, Sequence
 
 from gaca_ros import codec
 from gaca_ros.codec import DEFAULT_MAX_BYTES, OracleMessage, ResultMessage, WorldMessage
@@ -69,8 +69,18 @@ class Job:
 
     @property
     def complete(self) -> bool:
-        """Every agent has reported or is lost."""
-        return len(self.results) + len(self.lost) >= self.robots
+        """Every agent has reported or is lost. While the job is contested nobody counts as
+        lost: a robot that took the other world first never ran this one, so the robots
+        that did ran it without it and gave it up as lost (issue 23: a robot alone in the
+        real world, its two peers in a forged copy, took every task and was recorded)."""
+        lost = self.lost if self.contested_by is None else ()
+        return len(self.results) + len(lost) >= self.robots
+
+    @property
+    def deserted(self) -> bool:
+        """Contested, and a robot that reported names others lost: they were most likely
+        running the other world, so what this run has is no verdict on the robots."""
+        return self.contested_by is not None and bool(self.lost)
 
 
 @dataclass
@@ -198,9 +208,11 @@ class Campaign:
         self._retry.append(job)
 
     def add_result(self, msg: ResultMessage, now: float) -> Job | None:
-        """File a robot's result; returns its job (only results of published jobs count)."""
+        """File a robot's result; returns its job (only results of a published job's
+        current attempt count)."""
         job = self._by_id.get(msg.world_id)
-        if job is None or job.published is None or job.run is not None:
+        if job is None or job.published is None or job.run is not None or \
+                msg.world_id != job.message.world_id:  # a late result of an earlier attempt
             return None
         job.results.setdefault(msg.robot, msg)
         job.finished = now
@@ -342,12 +354,14 @@ class Traffic:
         self.current = ForeignWorld(world_id, world, now)
         return True
 
-    def result(self, world_id: str, robot: int, now: float) -> bool:
-        """Note a robot's result about a foreign world; True when it completes that world."""
+    def result(self, world_id: str, robot: int, now: float, lost: Iterable[int] = ()) -> bool:
+        """Note a robot's result about a foreign world (``lost``: the robots it names lost);
+        True when every robot has reported it or is lost to it (a robot that ran another
+        world meanwhile never reports this one)."""
         current = self.current
         if current is None or current.world_id != world_id:
             return False
-        current.reported.add(robot)
+        current.reported.update({robot, *lost}.intersection(range(current.world.n_agents)))
         if len(current.reported) >= current.world.n_agents:
             self.current, self._ended = None, now
             return True

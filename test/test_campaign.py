@@ -8,7 +8,7 @@ import pytest
 
 from gaca_ros import codec
 from gaca_ros.campaign import Campaign, Traffic, job_run
-from gaca_ros.codec import CodecError, OracleMessage, ResultMessage
+from gaca_ros.codec import CodecError, Counters, OracleMessage, ResultMessage
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.simulator import simulate
 from gaca_ros.records import Record
@@ -181,6 +181,59 @@ def test_a_job_superseded_by_another_coordinator_runs_again_under_a_new_id():
     assert c.next_job().message.world_id == f"{first_id}~3"
     result = dataclasses.replace(robot_results(job)[0], world_id=job.message.world_id)
     assert c.decode_result(codec.encode_result(result, n_tasks=7)).world_id == f"{first_id}~3"
+
+
+def alone(job, robot: int) -> ResultMessage:
+    """Robot ``robot``'s converged result of a world it ran alone: every task, the others
+    named lost (they never sent a state of this world)."""
+    everything = tuple(range(job.world.n_tasks))
+    return ResultMessage(job.message.world_id, robot, everything, 24, 26, True, 0.0,
+                         (robot,) * job.world.n_tasks,
+                         counters=Counters(lost_peers=tuple(sorted(
+                             set(range(job.world.n_agents)) - {robot}))))
+
+
+def test_a_contested_world_run_by_one_robot_alone_is_run_again_not_recorded():
+    """Issue 23, seen under load: a forged copy of the world reached the robots in
+    different orders, so robot 1 ran the real world (the copy first, then the real one
+    superseded it) while robots 0 and 2 ran the copy, each dropping the world it left
+    before round 1 without a word. Robot 1 waited out the dropout, took every task and
+    named 0 and 2 lost; the job counted as complete and was recorded converged with routes
+    [[], [every task], []] in 24 iterations against the simulator's 7. Now a contested job
+    counts nobody as lost and is run again; a late result of the first attempt is not
+    taken for the second's."""
+    c = campaign()
+    job = c.next_job()
+    job.published = 0.0
+    job.contested_by = f"{job.message.world_id}:forged"  # the coordinator saw the copy
+    first = alone(job, 1)
+    assert c.add_result(first, 1.0) is job
+    assert not job.complete and job.deserted
+    c.requeue(job)
+    c.next_job().published = 2.0
+    assert c.add_result(first, 3.0) is None and not job.results  # the first attempt's
+    for result in robot_results(job):
+        c.add_result(result, 4.0)
+    assert job.complete and not job.deserted
+    run = c.finish(job, 4.0)
+    sim = simulate(job.world, "gaca")
+    assert (run.routes, run.iterations, run.converged) == (sim.routes, sim.iterations, True)
+
+
+def test_an_uncontested_world_still_completes_without_a_lost_robot():
+    c = campaign()
+    job = c.next_job()
+    job.published = 0.0
+    c.add_result(alone(job, 1), 1.0)
+    assert job.complete and not job.deserted and job.lost == [0, 2]
+
+
+def test_a_foreign_world_ends_when_its_robots_reported_or_named_the_others_lost():
+    traffic = Traffic(timeout=30.0, backoff=1.0)
+    traffic.world("w0:forged", WORLDS[0], 0.0)
+    assert not traffic.result("w0:forged", 0, 1.0, lost=(1,))
+    assert traffic.result("w0:forged", 2, 1.5, lost=(1, 7))  # 1 ran the real world
+    assert not traffic.busy(2.6)
 
 
 def test_traffic_takes_turns_with_another_coordinators_worlds():

@@ -301,8 +301,11 @@ class CoordinatorNode(Node):
                 job.contested_by = job.contested_by or "a newer world"
             return
         job = self.campaign.add_result(result, now)
-        if job is not None and job is self._job and job.complete:
-            self._close(job, now)
+        if job is not None and job is self._job:
+            if job.complete:
+                self._close(job, now)
+            elif job.deserted:  # its lost robots ran the other world: run ours again
+                self._supersede(job, now)
 
     def _foreign_result(self, signer: str | None, body: str, now: float) -> None:
         """A robot's result about another coordinator's world: it may end our contest."""
@@ -317,7 +320,8 @@ class CoordinatorNode(Node):
             return  # about none of the worlds this coordinator knows: routine
         if not self._admit("result", signer, {"robot": result.robot}):
             return
-        if self._traffic.result(current.world_id, result.robot, now):
+        if self._traffic.result(current.world_id, result.robot, now,
+                                result.counters.lost_peers):
             job = self._job
             if job is not None and job.contested_by is not None and job.run is None:
                 self._supersede(job, now)
