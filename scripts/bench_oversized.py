@@ -65,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robot-env", action="append", default=[], metavar="NAME=VALUE",
                    help="an environment variable for the robot process (repeatable)")
     p.add_argument("--without-memory-env", action="store_true",
-                   help="leave out gaca_ros.ros.memory's variables (the robot as before)")
+                   help="leave out gaca_ros.ros.memory's variables (a robot started by "
+                        "hand; since issue 23 it sets them itself)")
     p.add_argument("--between-worlds", action="store_true",
                    help="send no world first: the robot is idle, between two worlds")
     args = p.parse_args(argv)

@@ -24,7 +24,7 @@ from gaca_ros.core.generate import random_world
 from gaca_ros.ros import params
 from gaca_ros.ros.fleet_spec import fleet_nodes, node_table
 from gaca_ros.ros.limits import WorkLimits
-from gaca_ros.ros.memory import MMAP_THRESHOLD, PROFILE, memory_env
+from gaca_ros.ros.memory import MMAP_THRESHOLD, PROFILE, configure_process, memory_env
 from gaca_ros.ros.netns import dds_env, isolation
 from gaca_ros.trust import COORDINATOR_IDENTITY, Keystore, Trust, create_keystore
 
@@ -51,6 +51,47 @@ def test_fleet_processes_get_the_memory_settings_unless_the_operator_has_their_o
     assert memory_env(mine) == {"MALLOC_MMAP_THRESHOLD_": str(MMAP_THRESHOLD)}
     assert dds_env(7, base=mine)["FASTDDS_DEFAULT_PROFILES_FILE"] == "/etc/mine.xml"
     assert "<historyMemoryPolicy>DYNAMIC</historyMemoryPolicy>" in PROFILE.read_text()
+
+
+def test_a_node_started_by_hand_gives_itself_the_memory_settings():
+    """Before: only processes started by the fleet runner (``dds_env``) had them; a node
+    from ``ros2 run`` in a plain shell kept +40 MB after three 20 MB states."""
+    shell: dict[str, str] = {}
+    assert configure_process(shell) == memory_env({}) and shell == memory_env({})
+    mine = {"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/mine.xml", "MALLOC_MMAP_THRESHOLD_": "4096"}
+    assert configure_process(dict(mine)) == {}
+
+
+#: Three 20 MB blocks malloc-ed, written and freed; prints the resident growth in MB.
+_THREE_BLOCKS = """
+import ctypes, sys
+from gaca_ros.ros.memory import configure_process
+if sys.argv[1] == "configured":
+    configure_process({})
+libc = ctypes.CDLL(None)
+libc.malloc.restype, libc.free.argtypes = ctypes.c_void_p, [ctypes.c_void_p]
+def rss():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096 / 2**20
+before = rss()
+for _ in range(3):
+    block = libc.malloc(20 << 20)
+    ctypes.memset(block, 1, 20 << 20)
+    libc.free(block)
+print(rss() - before)
+"""
+
+
+@pytest.mark.parametrize("how", ["plain", "configured"])
+def test_the_mmap_threshold_set_in_process_returns_freed_blocks(how):
+    """glibc reads ``MALLOC_MMAP_THRESHOLD_`` only at exec; ``configure_process`` sets the
+    same with ``mallopt``: freed 20 MB blocks go back (plain: the raised dynamic threshold
+    keeps the second block's 20 MB on the heap)."""
+    env = {k: v for k, v in os.environ.items() if k not in memory_env({})}
+    done = subprocess.run([sys.executable, "-c", _THREE_BLOCKS, how], env=env, check=True,
+                          capture_output=True, text=True)
+    growth = float(done.stdout)
+    assert growth < 2 if how == "configured" else growth > 15
 
 
 def test_limits_refuse_a_world_with_the_reason():
@@ -307,16 +348,21 @@ def test_an_oversized_state_between_worlds_is_not_kept_for_the_next(ros_context)
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("started", ["by the fleet", "by hand"])
 def test_a_robots_memory_returns_after_oversized_states(tmp_path, ros_context, ros_domain_id,
-                                                        wait_until):
+                                                        wait_until, started):
     """Case 9: three 20 MB states, each dropped as ``size``, used to leave a robot ~60 MB
     larger for good (glibc's raised mmap threshold kept 40 MB of heap, Fast DDS's reader
     pool one 20 MB payload; ``gaca_ros.ros.memory``); now it is back within 10 MB. The
-    robot's result counts all three, so the memory is measured after it took them."""
+    robot's result counts all three, so the memory is measured after it took them. Started
+    by hand (an environment without the memory variables, as ``ros2 run`` from a plain
+    shell) it stayed +40 MB until the node set them itself (issue 23)."""
     spec, = (s for s in fleet_nodes(robots=1, robot={"dropout_timeout": DROPOUT})
              if s.is_robot)
-    robot = start_node(spec, run_dir=tmp_path, env=dds_env(ros_domain_id),
-                       isolation_=isolation("auto"))
+    env = dds_env(ros_domain_id)
+    if started == "by hand":
+        env = {k: v for k, v in env.items() if k not in memory_env({})}
+    robot = start_node(spec, run_dir=tmp_path, env=env, isolation_=isolation("auto"))
     node = rclpy.create_node("oversized", context=ros_context)
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)

@@ -55,6 +55,7 @@ from gaca_ros.core.world import World, load_worlds
 from gaca_ros.experiment import parse_algorithms
 from gaca_ros.records import RecordWriter
 from gaca_ros.ros import params, qos, topics
+from gaca_ros.ros.memory import configure_process
 from gaca_ros.ros.rejects import log_rejected
 from gaca_ros.solve import ORACLE_LABEL, RunSettings
 from gaca_ros.trust import COORDINATOR_IDENTITY, UNAUTHENTICATED, Trust, TrustError
@@ -440,6 +441,7 @@ def _superseded(result: ResultMessage) -> bool:
 
 
 def main(args: list[str] | None = None) -> int:
+    configure_process()  # before the participant exists
     rclpy.init(args=args)
     try:
         node = CoordinatorNode()

@@ -28,6 +28,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from gaca_ros.ros import qos
+from gaca_ros.ros.memory import configure_process
 from gaca_ros.ros.robot_node import make_executor
 
 #: Topic of the floor's messages, apart from the robots' states.
@@ -129,6 +130,7 @@ def _declare(node: Node, name: str, default, description: str):
 
 def main(args: list[str] | None = None) -> None:
     """Run this process's floor robots, write the figures, exit."""
+    configure_process()  # before the participant exists
     rclpy.init(args=args)
     nodes: list[FloorRobot] = []
     try:

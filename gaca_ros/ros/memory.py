@@ -16,13 +16,17 @@ showed two holders, neither of them Python objects:
 
 Either alone leaves most of it (+21 MB, +78 MB); both together bring the robot back within
 1 MB. The variables go into every fleet process's environment (:func:`memory_env`, used by
-``netns.dds_env``) unless the operator configures malloc or Fast DDS's XML already.
+``netns.dds_env``), and every node applies them to itself at start
+(:func:`configure_process`: a node started by hand stayed +40 MB), unless the operator
+configures malloc or Fast DDS's XML already.
 """
 
 from __future__ import annotations
 
+import ctypes
+import os
 from pathlib import Path
-from typing import Mapping
+from typing import Mapping, MutableMapping
 
 #: The Fast DDS profile of fleet processes (readers free payloads once taken).
 PROFILE = Path(__file__).with_name("fastdds_memory.xml")
@@ -31,6 +35,8 @@ MMAP_THRESHOLD = 1 << 20
 #: Variables by which an operator configures Fast DDS through XML; any one set, ours is not.
 _FASTDDS_XML = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE",
                 "RMW_FASTRTPS_USE_QOS_FROM_XML")
+#: glibc's ``mallopt`` parameter for the mmap threshold (``M_MMAP_THRESHOLD``, malloc.h).
+_M_MMAP_THRESHOLD = -3
 
 
 def memory_env(env: Mapping[str, str]) -> dict[str, str]:
@@ -43,3 +49,31 @@ def memory_env(env: Mapping[str, str]) -> dict[str, str]:
         extra.update({"FASTRTPS_DEFAULT_PROFILES_FILE": str(PROFILE),
                       "RMW_FASTRTPS_USE_QOS_FROM_XML": "1"})
     return extra
+
+
+def configure_process(environ: MutableMapping[str, str] = os.environ) -> dict[str, str]:
+    """Give this node process the settings of :func:`memory_env` itself, before
+    ``rclpy.init`` creates its DDS participant: a node started by ``ros2 run`` or
+    ``ros2 launch`` from a plain shell had none and kept +40 MB after three 20 MB states.
+
+    Fast DDS and rmw_fastrtps read their variables when the participant is made, so they
+    are set in ``environ``; glibc read ``MALLOC_MMAP_THRESHOLD_`` when the process began, so
+    the threshold is set with ``mallopt`` (which, like the variable, turns the dynamic
+    adjustment off) and the variable is set for the processes this one starts. Returns what
+    it set (nothing the operator decided already).
+    """
+    extra = memory_env(environ)
+    threshold = extra.get("MALLOC_MMAP_THRESHOLD_")
+    if threshold is not None and not _set_mmap_threshold(int(threshold)):
+        del extra["MALLOC_MMAP_THRESHOLD_"]  # not glibc: its variable means nothing here
+    environ.update(extra)
+    return extra
+
+
+def _set_mmap_threshold(size: int) -> bool:
+    """``mallopt(M_MMAP_THRESHOLD, size)`` in this process; False where there is none."""
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, size))

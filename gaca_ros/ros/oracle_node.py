@@ -40,6 +40,7 @@ from gaca_ros import codec
 from gaca_ros.codec import CodecError, OracleMessage, WorldMessage
 from gaca_ros.core.world import World
 from gaca_ros.ros import params, qos, topics
+from gaca_ros.ros.memory import configure_process
 from gaca_ros.ros.rejects import log_rejected
 from gaca_ros.trust import ORACLE_IDENTITY, UNAUTHENTICATED, Trust, TrustError
 
@@ -172,6 +173,7 @@ class OracleNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
+    configure_process()  # before the participant exists
     rclpy.init(args=args)
     node = OracleNode()
     try:

@@ -70,6 +70,7 @@ from gaca_ros.codec import CodecError, Counters, ResultMessage, StateMessage, Wo
 from gaca_ros.core.state_checks import StateError, check_state
 from gaca_ros.ros import params, qos, topics
 from gaca_ros.ros.limits import WorkLimits
+from gaca_ros.ros.memory import configure_process
 from gaca_ros.ros.rejects import log_rejected
 from gaca_ros.ros.rounds import Outcome, RoundSync, RoundTiming, start_world
 from gaca_ros.solve import ORACLE_LABEL
@@ -548,6 +549,7 @@ def make_executor(**kwargs) -> Executor:
 
 def main(args: list[str] | None = None, node_class: type[RobotNode] = RobotNode) -> None:
     """Spin this process's robots until Ctrl-C or shutdown, then destroy them."""
+    configure_process()  # before the participant exists
     rclpy.init(args=args)
     from gaca_ros.ros.fleet_mode import robot_node as fleet_robot
 

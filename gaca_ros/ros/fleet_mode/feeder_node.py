@@ -26,6 +26,7 @@ from gaca_ros.core.online.scenario import Scenario, Task, load_scenario
 from gaca_ros.ros import params, qos, topics
 from gaca_ros.ros.fleet_mode import wire
 from gaca_ros.ros.fleet_mode.config import FEEDER
+from gaca_ros.ros.memory import configure_process
 from gaca_ros.ros.robot_node import spin_until_shutdown as spin
 from gaca_ros.ros.fleet_mode.sim_node import parse_start
 
@@ -122,6 +123,7 @@ class FeederNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
+    configure_process()  # before the participant exists
     rclpy.init(args=args)
     spin([FeederNode()])
 

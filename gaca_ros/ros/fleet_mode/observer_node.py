@@ -38,6 +38,7 @@ from gaca_ros.ros import params, qos, topics
 from gaca_ros.ros.fleet_mode import wire
 from gaca_ros.ros.fleet_mode.config import OBSERVER
 from gaca_ros.ros.fleet_mode.robot_node import goal_task_id
+from gaca_ros.ros.memory import configure_process
 from gaca_ros.ros.robot_node import spin_until_shutdown as spin
 from gaca_ros.ros.fleet_mode.sim_node import parse_start
 
@@ -278,6 +279,7 @@ def path_length(path: list[tuple[float, float, float]]) -> float:
 
 
 def main(args: list[str] | None = None) -> None:
+    configure_process()  # before the participant exists
     rclpy.init(args=args)
     node = ObserverNode()
     try:

@@ -37,6 +37,7 @@ from gaca_ros.ros.fleet_mode import wire
 from gaca_ros.ros.fleet_mode.config import FLEET_ROBOT
 from gaca_ros.ros.fleet_mode.gate import RoundGate
 from gaca_ros.ros.fleet_mode.poses import pose_reader, pose_stamped, route_markers, route_path
+from gaca_ros.ros.memory import configure_process
 
 #: Fleet size the state topic's history is sized for (``qos.state``: four states per
 #: robot, 64 here). Each slot keeps the largest state it ever held, and states carry the
@@ -349,6 +350,7 @@ def main(args: list[str] | None = None, robot_ids: Sequence[int] | None = None) 
     """Entry point; ``robot`` with ``mode:=fleet`` lands here after ``rclpy.init``, with the
     ids its probe read."""
     if not rclpy.ok():
+        configure_process()  # before the participant exists
         rclpy.init(args=args)
     from gaca_ros.ros.robot_node import spin_until_shutdown
 

@@ -47,6 +47,7 @@ from gaca_ros.ros.fleet_mode.config import FLEET_SIM
 from gaca_ros.ros.fleet_mode.motion import Body
 from gaca_ros.ros.fleet_mode.poses import pose_stamped
 from gaca_ros.ros.fleet_mode.robot_node import STATE_FLEET
+from gaca_ros.ros.memory import configure_process
 from gaca_ros.ros.robot_node import spin_until_shutdown as spin
 from gaca_ros.ros.fleet_mode.wire import decode_state
 
@@ -249,6 +250,7 @@ def _stamp(seconds: float) -> Time:
 
 
 def main(args: list[str] | None = None) -> None:
+    configure_process()  # before the participant exists
     rclpy.init(args=args)
     node = FleetSimNode()
     try:
