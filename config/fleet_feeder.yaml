@@ -3,3 +3,4 @@
   ros__parameters:
     scenario_file: ''
     cancel: ''
+    keystore: ''

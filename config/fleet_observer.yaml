@@ -6,3 +6,4 @@
     bag_path: ''
     settle: 1.0
     deadline: 0.0
+    keystore: ''

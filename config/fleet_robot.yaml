@@ -15,3 +15,4 @@
     discovery_rounds: 2
     reallocate: true
     max_message_bytes: 8388608
+    keystore: ''

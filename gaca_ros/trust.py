@@ -446,6 +446,9 @@ class Trust:
         self._signer = keystore.signer(identity) if keystore and identity else None
         self._verifier = keystore.verifier() if keystore else None
         self._macs = keystore.peer_macs(identity) if keystore and identity else None
+        #: every robot on the roster: the receivers of a fleet-mode state
+        self._robots = tuple(sorted(int(i.split("/", 1)[1]) for i in keystore.keys
+                                    if role(i) == "robot")) if keystore else ()
 
     @classmethod
     def from_parameter(cls, parameter: str, identity: str | None) -> Trust:
@@ -467,6 +470,20 @@ class Trust:
         sealed = self._macs.seal(text, robots) if self._macs is not None else None
         return self.seal(text) if sealed is None else sealed
 
+    def seal_to_fleet(self, text: str) -> str:
+        """``text`` for every robot on the roster (fleet-mode states: the roster, not a
+        world, says who the robots are), as :meth:`seal_to_robots` seals it."""
+        return self.seal_to_robots(text, self._robots)
+
+    def insecure_warning(self, who: str) -> str | None:
+        """The one warning a node logs at start without a keystore (None with one)."""
+        if self.enabled:
+            return None
+        return (f"{who}: no keystore (keystore parameter or ${KEYSTORE_ENV}): messages are "
+                "neither sealed nor checked, so any process on this ROS domain can forge "
+                "states, tasks or worlds under any name; create one with 'gaca keystore "
+                "create' (docs/trust.md)")
+
     def open(self, text: str) -> tuple[str | None, str]:
         """(sealing identity, body) of a received text; the identity is ``None`` when
         signing is off. :class:`TrustError` for a text that does not authenticate."""
@@ -480,6 +497,13 @@ class Trust:
         else:
             self._macs.check(by, fields, body)
         return by, body
+
+    def open_as(self, text: str, kind: str) -> str:
+        """The body of a received ``kind`` text that any signer of that kind may send
+        (tasks, cancels: not bound to a robot id), after :meth:`open` and :meth:`admit`."""
+        signer, body = self.open(text)
+        self.admit(signer, kind, {})
+        return body
 
     def admit(self, signer: str | None, kind: str, body: Mapping[str, Any]) -> None:
         """Refuse a decoded message whose signer may not send it (see :func:`may_send`)."""

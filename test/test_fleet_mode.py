@@ -292,6 +292,42 @@ def test_robot_defaults_are_the_online_defaults():
                                             online.heartbeat, online.discovery_rounds)
 
 
+def test_gaca_fleet_is_signed_unless_told_otherwise(tmp_path):
+    """Before: no fleet-mode node had a keystore. Now run_fleet creates one per run for
+    every robot the scenario starts or joins (and the feeder's task source) and hands it
+    to the robots, the feeder and the observer, unless given one or ``insecure``."""
+    import json as json_
+
+    from gaca_ros.ros.fleet_mode.run import FleetModeConfig, fleet_specs, run_keystore
+    from gaca_ros.trust import Keystore
+
+    scenario = scenario_from_dict(SCENARIO)
+    keys = Keystore.load(run_keystore(tmp_path, scenario))
+    assert keys.directory == (tmp_path / "keys").resolve()
+    assert {i for i in keys.keys if i.startswith("robot/")} == {f"robot/{i}" for i in range(8)}
+    assert "task_source/0" in keys.keys
+    for keystore, expected in ((keys.directory, str(keys.directory)), (None, "")):
+        sim, feeder, observer = fleet_specs(tmp_path / "s.json", tmp_path,
+                                            FleetModeConfig(keystore=keystore), scenario)
+        robot = json_.loads(sim.parameters["robot_parameters"])
+        assert robot["keystore"] == feeder.parameters["keystore"] == \
+            observer.parameters["keystore"] == expected
+    with pytest.raises(ValueError, match="exclude"):
+        FleetModeConfig(keystore=keys.directory, insecure=True)
+
+
+def test_a_node_without_a_keystore_warns_once_at_start():
+    from gaca_ros.ros.rejects import warn_if_insecure
+    from gaca_ros.trust import Trust
+
+    lines: list[str] = []
+    logger = type("Logger", (), {"warning": lambda self, text: lines.append(text)})()
+    node = type("Node", (), {"get_logger": lambda self: logger})()
+    warn_if_insecure(Trust(), "task feeder", node=node)
+    assert len(lines) == 1 and lines[0].startswith("task feeder: no keystore")
+    assert "gaca keystore create" in lines[0]
+
+
 def test_timeouts_scale_with_the_time_scale():
     from gaca_ros.ros.fleet_mode.run import FleetModeConfig
 

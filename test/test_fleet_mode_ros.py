@@ -2,7 +2,8 @@
 
 Two runs are shared by the tests (module fixtures): a static scenario, which must give the
 in-process online simulator's allocation, and a dynamic one with a kill, a join, a
-cancellation, a task from a separate process and an RViz goal pose, recorded to a bag.
+cancellation, a signed task from a separate process and an RViz goal pose (refused: the
+fleet is signed by default), recorded to a bag.
 """
 
 from __future__ import annotations
@@ -47,6 +48,59 @@ def test_fleet_robot_declares_its_table(ros_context):
     finally:
         node.destroy_node()
 
+def test_a_signed_fleet_robot_takes_only_sealed_states_and_signed_tasks(ros_context, tmp_path):
+    """Before: fleet mode had no keystore at all, so anyone on the domain could publish
+    tasks, cancels or a state under any robot's id. With one the robot drops (counted as
+    unauthenticated) unsigned tasks and cancels, goal poses (they carry no seal), states
+    without a seal and states sealed by another robot than the one they name, and seals
+    its own states with a MAC for every robot on the roster."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+
+    from gaca_ros.core.online.robot import OnlineRobot
+    from gaca_ros.core.online.scenario import Task
+    from gaca_ros.ros.fleet_mode import wire
+    from gaca_ros.ros.fleet_mode.robot_node import FleetRobotNode, goal_task_id
+    from gaca_ros.trust import Keystore, Trust, create_keystore
+
+    keys = Keystore.load(create_keystore(tmp_path / "keys", robots=3))
+    node = FleetRobotNode(0, context=ros_context, parameter_overrides=[
+        Parameter("keystore", value=str(keys.directory))])
+    sent: list[str] = []
+    node._state_pub.publish = lambda msg: sent.append(msg.data)
+    try:
+        pose = PoseStamped()
+        pose.header.frame_id = "map"
+        node._on_pose(pose)
+        task = wire.encode_tasks([Task("t0", (2.0, 2.0), 0.0)])
+        feeder, robot_1 = Trust(keys, "task_source/0"), Trust(keys, "robot/1")
+        state = wire.encode_state(OnlineRobot(2, (1.0, 1.0)).tick(0.0))
+        for text in (task, robot_1.seal(task)):  # unsigned; signed, but not by a source
+            node._on_tasks(String(data=text))
+        node._on_cancel(String(data=wire.encode_cancel(["t0"])))
+        node._on_goal(pose)
+        node._on_state(String(data=state))  # robot 2's state, unsealed
+        node._on_state(String(data=robot_1.seal_to_fleet(state)))  # sealed by robot 1
+        assert node.dropped == {"unauthenticated": 6}
+        node._on_tasks(String(data=feeder.seal(task)))
+        node._on_state(String(data=Trust(keys, "robot/2").seal_to_fleet(state)))
+        assert node.dropped == {"unauthenticated": 6}
+        assert node.robot.task("t0") is not None  # the signed task was taken
+        node._tick(node._now())
+        assert sent and all(text.startswith("gaca/mac1 robot/0 1=") for text in sent)
+        assert Trust(keys, "robot/2").open(sent[-1])[0] == "robot/0"
+    finally:
+        node.destroy_node()
+    insecure = FleetRobotNode(1, context=ros_context)  # no keystore: goal poses are tasks
+    try:
+        insecure._on_pose(pose)
+        insecure._on_goal(pose)
+        assert insecure.robot.task(goal_task_id(pose)) is not None and not insecure.dropped
+    finally:
+        insecure.destroy_node()
+
+
 STATIC = {"name": "static", "speed": 1.0,
           "robots": [{"id": i, "start": s} for i, s in enumerate(
               [[0, 0], [12, 0], [6, 10], [0, 12]])],
@@ -68,11 +122,14 @@ DYNAMIC = {"name": "dynamic", "speed": 1.0,
            "events": [{"time": 5.0, "kill": 1},
                       {"time": 8.0, "join": {"id": 5, "start": [9, 5]}}]}
 
-#: Publishes one task (task.v1) and one RViz goal pose from a process of its own, once the
-#: scenario runs, each a few times (robots ignore a known id).
+#: Publishes one task (task.v1, signed as a task source with the run's keystore, as any
+#: client of a signed fleet must) and one RViz goal pose (which a signed fleet refuses)
+#: from a process of its own, once the scenario runs, each a few times (robots ignore a
+#: known id).
 INJECTOR = textwrap.dedent("""
-    import json, sys, time
+    import json, os, sys, time
     import rclpy
+    from gaca_ros.trust import Keystore, Trust
     from geometry_msgs.msg import PoseStamped
     from rclpy.node import Node
     from std_msgs.msg import String
@@ -94,6 +151,7 @@ INJECTOR = textwrap.dedent("""
     goal.pose.orientation.w = 1.0
     text = json.dumps({"kind": "task", "v": 1, "tasks": [
         {"id": "from-operator", "position": [6.0, 2.0], "metadata": {"who": "test"}}]})
+    text = Trust(Keystore.load(os.environ["GACA_KEYSTORE"]), "task_source/0").seal(text)
     for _ in range(5):
         tasks.publish(String(data=text))
         goals.publish(goal)
@@ -102,7 +160,6 @@ INJECTOR = textwrap.dedent("""
     node.destroy_node()
     rclpy.shutdown()
 """)
-GOAL_ID = "goal-42.000000000@3.000,3.000"
 
 
 def _write(tmp: Path, name: str, data: dict[str, Any]) -> Path:
@@ -147,7 +204,8 @@ class Watch:
             self.robot_pids = json.loads(robots.read_text())
         info = directory / "fleet.json"
         if self.inject and self.injector is None and info.exists():
-            env = {**os.environ, "ROS_DOMAIN_ID": str(json.loads(info.read_text())["domain_id"])}
+            env = {**os.environ, "ROS_DOMAIN_ID": str(json.loads(info.read_text())["domain_id"]),
+                   "GACA_KEYSTORE": str(directory / "keys")}
             self.injector = subprocess.Popen([sys.executable, "-c", INJECTOR], env=env)
 
 
@@ -237,8 +295,8 @@ def test_kill_join_cancel_and_tasks_from_anyone(dynamic_run, tmp_path):
     assert fleet.exit_code == 0
     events = fleet.observed["events"]
     done = _done(events)
-    expected = {"a", "b", "c", "d", "e", "f", "from-operator", GOAL_ID}
-    assert set(done) == expected  # 'far' was cancelled before anyone got there
+    expected = {"a", "b", "c", "d", "e", "f", "from-operator"}
+    assert set(done) == expected  # 'far' was cancelled; the goal pose was unsigned
     assert all(len(robots) == 1 for robots in done.values())  # nobody did a task twice
     kinds = [e["event"] for e in events]
     assert "cancelled" in kinds and "robot_lost" in kinds and "robot_joined" in kinds
@@ -252,7 +310,7 @@ def test_kill_join_cancel_and_tasks_from_anyone(dynamic_run, tmp_path):
                                        ros={})
     assert summary["duplicated"] == 0
     assert summary["lost"] == [] and summary["cancelled"] == ["far"]
-    assert summary["tasks"] == len(expected) + 1  # the operator's and the goal pose's too
+    assert summary["tasks"] == len(expected) + 1  # the operator's too, 'far', no goal pose
     assert {p.name for p in tmp_path.iterdir()} >= {"events.jsonl", "summary.json",
                                                     "trajectories.png", "timeline.png"}
 
@@ -260,6 +318,7 @@ def test_kill_join_cancel_and_tasks_from_anyone(dynamic_run, tmp_path):
 @slow
 def test_bag_reads_back_with_every_fleet_topic(dynamic_run):
     from gaca_ros.ros.fleet_mode.bag import read_counts, read_messages
+    from gaca_ros.trust import body_of
 
     scenario, fleet, _ = dynamic_run
     bag = fleet.out / "bag"
@@ -271,8 +330,9 @@ def test_bag_reads_back_with_every_fleet_topic(dynamic_run):
     control = {m.data for _, _, _, m in read_messages(bag, ["/fleet/sim/control"])}
     assert [json.loads(text) for text in sorted(control)] == [
         {"join": {"id": 5, "start": [9.0, 5.0]}}, {"kill": 1}]
-    assert {m.data for _, _, _, m in read_messages(bag, ["/fleet/cancel"])} == {
-        '{"kind":"cancel","v":1,"ids":["far"]}'}
+    cancels = {m.data for _, _, _, m in read_messages(bag, ["/fleet/cancel"])}
+    assert {body_of(text) for text in cancels} == {'{"kind":"cancel","v":1,"ids":["far"]}'}
+    assert all(text.startswith("gaca/sig1 task_source/0 ") for text in cancels)  # signed
     assert counts["/fleet/tasks"] >= 5 + 5  # 5 release batches, 5 operator announcements
     assert counts["/goal_pose"] == 5
     assert counts["/fleet/state"] == fleet.observed["messages"]

@@ -268,9 +268,11 @@ def test_without_a_keystore_a_forged_world_is_detected_and_the_real_one_run_agai
     worlds = [random_world(3, 24, seed=s, name=f"forged-{s}") for s in range(2)]
     _, robots, coordinator = fleet(tmp_path, worlds, oracle=False, world_timeout=30.0)
     forged, reader = forger(bus, times=1)
-    _, proc = start_attacked(bus, robots, coordinator, reader)
+    procs, proc = start_attacked(bus, robots, coordinator, reader)
     assert bus.exit_code(proc, "the coordinator") == 0, log(proc)
     assert len(forged) == 1
+    for node in (proc, *procs):  # issue 23: each says once that it has no keystore
+        assert log(node).count(": no keystore (keystore parameter") == 1, node.spec.label
     text = log(proc)
     assert "publishers of gaca/world but 1 coordinator(s)" in text
     assert f"contested by {forged[0]}" in text

@@ -51,6 +51,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="DDS isolation (default: auto, a private network namespace)")
     p.add_argument("--keep-logs", type=Path, default=None, metavar="DIR",
                    help="keep parameter files and one log per process in DIR")
+    trust = p.add_mutually_exclusive_group()
+    trust.add_argument("--keystore", type=Path, default=None, metavar="DIR",
+                       help="the fleet's keystore (gaca keystore create); default: a new one "
+                       "for this run, in its run directory")
+    trust.add_argument("--insecure", action="store_true",
+                       help="seal and check nothing: any process on the domain can forge "
+                       "states and tasks (RViz goal poses need it)")
     p.set_defaults(run=run)
 
 
@@ -68,7 +75,8 @@ def run(args: argparse.Namespace) -> int:
                                  robots_per_process=args.robots_per_process,
                                  record=args.record, deadline=args.deadline,
                                  timeout=args.timeout, settings=settings, cancels=cancels,
-                                 isolation=args.isolation, run_dir=args.keep_logs)
+                                 isolation=args.isolation, run_dir=args.keep_logs,
+                                 keystore=args.keystore, insecure=args.insecure)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     try:

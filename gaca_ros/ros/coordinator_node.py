@@ -56,7 +56,7 @@ from gaca_ros.experiment import parse_algorithms
 from gaca_ros.records import RecordWriter
 from gaca_ros.ros import params, qos, topics
 from gaca_ros.ros.memory import configure_process
-from gaca_ros.ros.rejects import log_rejected
+from gaca_ros.ros.rejects import log_rejected, warn_if_insecure
 from gaca_ros.solve import ORACLE_LABEL, RunSettings
 from gaca_ros.trust import COORDINATOR_IDENTITY, UNAUTHENTICATED, Trust, TrustError
 
@@ -88,6 +88,7 @@ class CoordinatorNode(Node):
         super().__init__(topics.COORDINATOR_NODE, **kwargs)
         self.params = p = params.declare(self, params.COORDINATOR)
         self._trust = Trust.from_parameter(p.keystore, COORDINATOR_IDENTITY)
+        warn_if_insecure(self._trust, "coordinator", node=self)
         worlds = self._worlds()
         settings = RunSettings(topology=p.topology, loss=p.loss, seed=p.seed,
                                max_rounds=p.max_rounds or None)

@@ -4,7 +4,8 @@ A node never crashes on a message; it drops it, counts it where it keeps counter
 says so in its log. A flood of bad messages must not flood the log too, so the line is
 throttled, per node and per message kind: one line per ``LOG_THROTTLE`` seconds for each
 kind, so that a flood of bad worlds does not hide the one forged state that follows. The
-line goes to the node's own logger, so it carries the node's name.
+line goes to the node's own logger, so it carries the node's name. A node that will take
+any message because it has no keystore says so once, at start (:func:`warn_if_insecure`).
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from rclpy.node import Node
+
+    from gaca_ros.trust import Trust
 
 #: Seconds between two log lines about dropped messages of one kind at one node.
 LOG_THROTTLE = 5.0
@@ -32,3 +35,10 @@ def log_rejected(kind: str, exc: Exception, *, node: Node) -> None:
         return
     last[kind] = now
     node.get_logger().warning(f"dropped a {kind} message ({exc})")
+
+
+def warn_if_insecure(trust: Trust, who: str, *, node: Node) -> None:
+    """Log the one start-up warning of a node without a keystore (none with one)."""
+    warning = trust.insecure_warning(who)
+    if warning is not None:
+        node.get_logger().warning(warning)

@@ -71,7 +71,7 @@ from gaca_ros.core.state_checks import StateError, check_state
 from gaca_ros.ros import params, qos, topics
 from gaca_ros.ros.limits import WorkLimits
 from gaca_ros.ros.memory import configure_process
-from gaca_ros.ros.rejects import log_rejected
+from gaca_ros.ros.rejects import log_rejected, warn_if_insecure
 from gaca_ros.ros.rounds import Outcome, RoundSync, RoundTiming, start_world
 from gaca_ros.solve import ORACLE_LABEL
 from gaca_ros.trust import Trust, TrustError, robot_identity
@@ -205,6 +205,7 @@ class RobotNode(Node):
         self.robot_id: int = self.params.robot_id
         self.limits = WorkLimits.of(self.params)
         self.trust = Trust.from_parameter(self.params.keystore, robot_identity(self.robot_id))
+        warn_if_insecure(self.trust, f"robot {self.robot_id}", node=self)
         self.timing = RoundTiming(self.params.round_timeout, self.params.dropout_timeout,
                                   self.params.resend_period)
         state_qos = qos.state(self.params.fleet_size)

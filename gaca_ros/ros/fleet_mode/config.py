@@ -44,6 +44,11 @@ FLEET_ROBOT: tuple[Param, ...] = table("fleet_robot", {
     "reallocate": Doc("Re-allocate every open task each epoch (false: keep routes, allocate "
                       "only what nobody holds)."),
     "max_message_bytes": _LIMITS["max_message_bytes"],
+    "keystore": Doc("Keystore directory (gaca keystore create): seal states as robot/<id> "
+                    "(a MAC per robot on the roster), take only states sealed by the robot "
+                    "they name and tasks and cancels signed by a task source or the "
+                    "coordinator; RViz goal poses cannot be signed and are dropped. Empty: "
+                    "$GACA_KEYSTORE, else nothing is sealed or checked."),
 })
 
 FLEET_SIM: tuple[Param, ...] = table("fleet_sim", {
@@ -71,6 +76,8 @@ FLEET_SIM: tuple[Param, ...] = table("fleet_sim", {
 FEEDER: tuple[Param, ...] = table("fleet_feeder", {
     "scenario_file": Doc("Scenario JSON whose tasks, kills and joins are played."),
     "cancel": Doc("Comma-separated TASK@TIME: cancel TASK at scenario time TIME."),
+    "keystore": Doc("Keystore directory: sign tasks and cancels as task_source/0. Empty: "
+                    "$GACA_KEYSTORE, else they go out unsigned."),
 })
 
 OBSERVER: tuple[Param, ...] = table("fleet_observer", {
@@ -82,4 +89,6 @@ OBSERVER: tuple[Param, ...] = table("fleet_observer", {
                   (0.0, FLOAT_MAX)),
     "deadline": Doc("Scenario time after which the run ends, done or not (0: none).",
                     (0.0, FLOAT_MAX)),
+    "keystore": Doc("Keystore directory: count only tasks and cancels the robots take "
+                    "(signed; no goal poses). Empty: $GACA_KEYSTORE, else all of them."),
 })

@@ -3,7 +3,9 @@
 Each batch of tasks with one release time goes out as one ``task.v1`` message on
 ``/fleet/tasks`` at that scenario time, cancellations (``cancel`` parameter) on
 ``/fleet/cancel``, kills and joins on ``/fleet/sim/control`` for the simulated fleet.
-Scenario time counts from the sim's start (``/fleet/sim/start``) on the ROS clock.
+Scenario time counts from the sim's start (``/fleet/sim/start``) on the ROS clock. With a
+keystore (``keystore`` parameter or ``$GACA_KEYSTORE``) tasks and cancels are signed as
+``task_source/0``, as the robots then require; the sim's kills and joins stay plain.
 
 Everything it publishes is idempotent (a task id is learnt once, a dead robot cannot die
 again), which keeps it simple and robust: whenever a topic gains a subscriber (a robot
@@ -15,7 +17,7 @@ that DDS had not matched yet, and nothing happens twice.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
 import rclpy
@@ -27,8 +29,10 @@ from gaca_ros.ros import params, qos, topics
 from gaca_ros.ros.fleet_mode import wire
 from gaca_ros.ros.fleet_mode.config import FEEDER
 from gaca_ros.ros.memory import configure_process
+from gaca_ros.ros.rejects import warn_if_insecure
 from gaca_ros.ros.robot_node import spin_until_shutdown as spin
 from gaca_ros.ros.fleet_mode.sim_node import parse_start
+from gaca_ros.trust import Trust, task_source_identity
 
 
 @dataclass(frozen=True)
@@ -85,7 +89,10 @@ class FeederNode(Node):
         super().__init__("task_feeder", **kwargs)
         self.params = params.declare(self, FEEDER)
         self.scenario = load_scenario(self.params.scenario_file)
-        self.entries = timeline(self.scenario, parse_cancels(self.params.cancel))
+        trust = Trust.from_parameter(self.params.keystore, task_source_identity(0))
+        warn_if_insecure(trust, "task feeder", node=self)
+        self.entries = [e if e.topic == topics.SIM_CONTROL else replace(e, text=trust.seal(e.text))
+                        for e in timeline(self.scenario, parse_cancels(self.params.cancel))]
         self.published = 0
         self.start: float | None = None
         self._matched = {topic: 0 for topic in self._topics()}

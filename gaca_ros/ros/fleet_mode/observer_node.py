@@ -41,6 +41,7 @@ from gaca_ros.ros.fleet_mode.robot_node import goal_task_id
 from gaca_ros.ros.memory import configure_process
 from gaca_ros.ros.robot_node import spin_until_shutdown as spin
 from gaca_ros.ros.fleet_mode.sim_node import parse_start
+from gaca_ros.trust import Trust, TrustError
 
 #: Exit code when the deadline passed before every task was done.
 DEADLINE_EXIT = 3
@@ -124,6 +125,7 @@ class ObserverNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("fleet_observer", **kwargs)
         self.params = params.declare(self, OBSERVER)
+        self.trust = Trust.from_parameter(self.params.keystore, None)  # checks, never seals
         self.scenario = load_scenario(self.params.scenario_file)
         self.robots = [r for r, _ in self.scenario.robots] + [j.robot for j in self.scenario.joins]
         self.log = EventLog()
@@ -183,21 +185,22 @@ class ObserverNode(Node):
 
     def _on_tasks(self, msg: String) -> None:
         try:
-            tasks = wire.decode_tasks(msg.data, now=self._time())
-        except CodecError:
+            tasks = wire.decode_tasks(self.trust.open_as(msg.data, "task"), now=self._time())
+        except (CodecError, TrustError):  # what the robots drop too
             return
         for task in tasks:
             self.log.released(task.id, task.position, self._time())
 
     def _on_goal(self, msg: PoseStamped) -> None:
-        if msg.header.frame_id in ("", topics.FRAME_ID):  # what the robots accept
+        if msg.header.frame_id in ("", topics.FRAME_ID) and not self.trust.enabled:
+            # what the robots accept: no goal pose when the fleet is signed
             self.log.released(goal_task_id(msg), (msg.pose.position.x, msg.pose.position.y),
                               self._time())
 
     def _on_cancel(self, msg: String) -> None:
         try:
-            ids = wire.decode_cancel(msg.data)
-        except CodecError:
+            ids = wire.decode_cancel(self.trust.open_as(msg.data, "cancel"))
+        except (CodecError, TrustError):
             return
         for task in ids:
             self.log.cancelled(task, self._time())

@@ -38,6 +38,8 @@ from gaca_ros.ros.fleet_mode.config import FLEET_ROBOT
 from gaca_ros.ros.fleet_mode.gate import RoundGate
 from gaca_ros.ros.fleet_mode.poses import pose_reader, pose_stamped, route_markers, route_path
 from gaca_ros.ros.memory import configure_process
+from gaca_ros.ros.rejects import warn_if_insecure
+from gaca_ros.trust import Trust, TrustError, robot_identity
 
 #: Fleet size the state topic's history is sized for (``qos.state``: four states per
 #: robot, 64 here). Each slot keeps the largest state it ever held, and states carry the
@@ -84,6 +86,8 @@ class FleetRobotNode(Node):
         self.params = params.declare(self, FLEET_ROBOT)
         p = self.params
         self.robot_id: int = p.robot_id
+        self.trust = Trust.from_parameter(p.keystore, robot_identity(self.robot_id))
+        warn_if_insecure(self.trust, f"robot {self.robot_id}", node=self)
         self.settings = OnlineSettings(round_time=p.round_time, dropout=p.dropout_timeout,
                                        heartbeat=p.heartbeat,
                                        discovery_rounds=p.discovery_rounds,
@@ -144,22 +148,27 @@ class FleetRobotNode(Node):
 
     def _on_tasks(self, msg: String) -> None:
         try:
-            tasks = wire.decode_tasks(msg.data, now=self._now(),
+            tasks = wire.decode_tasks(self.trust.open_as(msg.data, "task"), now=self._now(),
                                       max_bytes=self.params.max_message_bytes)
-        except CodecError as exc:
+        except (CodecError, TrustError) as exc:
             self._reject("task", exc)
             return
         self._input("tasks", tasks)
 
     def _on_cancel(self, msg: String) -> None:
         try:
-            ids = wire.decode_cancel(msg.data, max_bytes=self.params.max_message_bytes)
-        except CodecError as exc:
+            ids = wire.decode_cancel(self.trust.open_as(msg.data, "cancel"),
+                                     max_bytes=self.params.max_message_bytes)
+        except (CodecError, TrustError) as exc:
             self._reject("cancel", exc)
             return
         self._input("cancel", ids)
 
     def _on_goal(self, msg: PoseStamped) -> None:
+        if self.trust.enabled:  # a PoseStamped carries no seal: anyone could have sent it
+            self._reject("goal pose", TrustError("unsigned", "a goal pose cannot be signed; "
+                                                 "send a signed task instead"))
+            return
         point = (msg.pose.position.x, msg.pose.position.y)
         if msg.header.frame_id not in ("", topics.FRAME_ID):
             self.dropped["frame"] += 1
@@ -194,8 +203,10 @@ class FleetRobotNode(Node):
         if msg.data in self._echoes:
             return
         try:
-            state = _decode_state(msg.data, self.params.max_message_bytes)
-        except CodecError as exc:
+            signer, body = self.trust.open(msg.data)
+            state = _decode_state(body, self.params.max_message_bytes)
+            self.trust.admit(signer, "fleet_state", {"sender": state.sender})
+        except (CodecError, TrustError) as exc:
             self._reject("state", exc)
             return
         if state.sender == self.robot_id:
@@ -257,7 +268,7 @@ class FleetRobotNode(Node):
 
     def _publish(self, state: RobotState) -> bool:
         try:
-            text = wire.encode_state(state)
+            text = self.trust.seal_to_fleet(wire.encode_state(state))
         except CodecError as exc:
             self.get_logger().error(f"robot {self.robot_id}: own state refused by its "
                                     f"schema: {exc}", throttle_duration_sec=LOG_THROTTLE)
@@ -310,7 +321,7 @@ class FleetRobotNode(Node):
         self._status_pub.publish(String(data=wire.encode_status(wire.TaskStatus(
             task_id, status, robot, epoch, max(0.0, now), self.robot_id))))
 
-    def _reject(self, kind: str, exc: CodecError) -> None:
+    def _reject(self, kind: str, exc: CodecError | TrustError) -> None:
         self.dropped[exc.reason] += 1
         self.get_logger().warning(f"dropped a {kind} message ({exc})",
                                   throttle_duration_sec=LOG_THROTTLE)

@@ -9,6 +9,10 @@ pass); every process is then stopped, also on Ctrl-C, SIGTERM or a failure. What
 observer saw becomes ``events.jsonl``, ``summary.json`` and the figures of ``gaca online``
 (:mod:`.report`), beside the in-process online run of the same scenario.
 
+The fleet is signed unless told otherwise: without a ``keystore`` (and not ``insecure``)
+:func:`run_fleet` creates one for the run in its run directory, so robots take only
+sealed states and tasks signed by the feeder (``docs/trust.md``).
+
 Timeouts are given in wall-clock seconds and scaled by the time scale, because the robots
 live on simulated time: a robot must not be declared lost because the machine was busy for
 a tenth of a second while the clock ran 20 times faster.
@@ -34,6 +38,7 @@ from gaca_ros.ros.fleet_mode.config import FEEDER, FLEET_ROBOT, FLEET_SIM, OBSER
 from gaca_ros.ros.fleet_spec import FleetError, NodeSpec
 from gaca_ros.ros.netns import dds_env
 from gaca_ros.ros.supervise import FleetProcess
+from gaca_ros.trust import create_keystore
 
 
 @dataclass(frozen=True)
@@ -95,6 +100,8 @@ class FleetModeConfig:
     ``cancels``: (task, scenario time) the feeder cancels. ``feeder_restart``: seconds after
     which the supervisor restarts a feeder that was SIGKILLed (None: a dead feeder fails
     the run). ``isolation`` and ``run_dir`` as for :class:`~gaca_ros.ros.fleet.FleetConfig`.
+    ``keystore``: the fleet's keystore directory; None: one is created for the run, unless
+    ``insecure`` (nothing sealed or checked).
     """
 
     algorithm: str = "gaca"
@@ -109,6 +116,8 @@ class FleetModeConfig:
     feeder_restart: float | None = None
     isolation: str = "auto"
     run_dir: str | Path | None = None
+    keystore: str | Path | None = None
+    insecure: bool = False
 
     @property
     def rules(self) -> OnlineSettings:
@@ -122,6 +131,8 @@ class FleetModeConfig:
             raise ValueError(f"time_scale must be positive, got {self.time_scale!r}")
         if self.robots_per_process < 1:
             raise ValueError("robots_per_process must be at least 1")
+        if self.insecure and self.keystore is not None:
+            raise ValueError("keystore and insecure exclude each other")
 
 
 @dataclass
@@ -160,20 +171,23 @@ def fleet_specs(scenario_path: Path, directory: Path, config: FleetModeConfig,
     """Sim, feeder and observer (last: its exit ends the run)."""
     scale = config.time_scale
     timing = config.wall.robot(scale, config.settings)
+    keystore = {"keystore": "" if config.keystore is None else
+                str(Path(config.keystore).resolve())}
     robot = {"algorithm": config.algorithm, "goal_tolerance": config.settings.tolerance,
              "discovery_rounds": config.settings.discovery_rounds,
-             "reallocate": config.settings.reallocate, **timing}
+             "reallocate": config.settings.reallocate, **timing, **keystore}
     sim = {"scenario_file": str(scenario_path), "time_scale": float(scale),
            "run_dir": str(directory), "robot_parameters": json.dumps(robot),
            "robots_per_process": config.robots_per_process,
            "stall_timeout": timing["dropout_timeout"] / 2}
     feeder = {"scenario_file": str(scenario_path),
-              "cancel": ",".join(f"{task}@{when}" for task, when in config.cancels)}
+              "cancel": ",".join(f"{task}@{when}" for task, when in config.cancels),
+              **keystore}
     deadline = config.deadline if config.deadline is not None else deadline_for(scenario)
     observer = {"scenario_file": str(scenario_path),
                 "events_path": str(directory / "observed.json"),
                 "bag_path": str(directory / "bag") if config.record else "",
-                "deadline": float(deadline), "settle": 0.5 * scale}
+                "deadline": float(deadline), "settle": 0.5 * scale, **keystore}
 
     def spec(label: str, module: str, table: Any, values: dict[str, Any],
              **kw: Any) -> ModeSpec:
@@ -185,6 +199,13 @@ def fleet_specs(scenario_path: Path, directory: Path, config: FleetModeConfig,
             spec("task_feeder", "feeder_node", FEEDER, feeder, restart=config.feeder_restart,
                  restartable=config.feeder_restart is not None),
             spec("fleet_observer", "observer_node", OBSERVER, observer)]
+
+
+def run_keystore(directory: Path, scenario: Scenario) -> Path:
+    """A keystore for one run (``directory/keys``): every robot the scenario starts or
+    joins, and the feeder's task source."""
+    robots = [r for r, _ in scenario.robots] + [j.robot for j in scenario.joins]
+    return create_keystore(directory / "keys", robots=max(robots) + 1).resolve()
 
 
 def fleet_env(domain_id: int) -> dict[str, str]:
@@ -217,6 +238,8 @@ def run_fleet(scenario_path: str | Path, out: str | Path,
     directory.mkdir(parents=True, exist_ok=True)
     if config.record and (out / "bag").exists():
         raise FleetError(f"{out / 'bag'} exists; remove it or choose another --out")
+    if config.keystore is None and not config.insecure:
+        config = replace(config, keystore=run_keystore(directory, scenario))
     specs = fleet_specs(scenario_path, directory, config, scenario)
     started = time.monotonic()
     with fleet_session(directory, isolation_mode=config.isolation, keep=keep,

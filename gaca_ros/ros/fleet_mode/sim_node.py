@@ -50,6 +50,7 @@ from gaca_ros.ros.fleet_mode.robot_node import STATE_FLEET
 from gaca_ros.ros.memory import configure_process
 from gaca_ros.ros.robot_node import spin_until_shutdown as spin
 from gaca_ros.ros.fleet_mode.wire import decode_state
+from gaca_ros.trust import body_of
 
 
 def robot_groups(scenario: Scenario, per_process: int) -> list[list[int]]:
@@ -152,7 +153,7 @@ class FleetSimNode(Node):
 
     def _on_state(self, msg: String) -> None:
         try:
-            state = decode_state(msg.data)
+            state = decode_state(body_of(msg.data))  # unchecked: the sim, not a robot
         except CodecError:
             return  # the robots count and log bad states; the sim only needs who is alive
         self.heard[state.sender] = self.now
