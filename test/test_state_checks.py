@@ -6,6 +6,8 @@ from __future__ import annotations
 import copy
 import dataclasses
 import random
+import tempfile
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -20,6 +22,7 @@ from gaca_ros.core import state_checks
 from gaca_ros.core.state_checks import StateError, check_state
 from gaca_ros.core.topology import adjacency_from_edges, topology_edges
 from gaca_ros.core.world import World
+from gaca_ros.trust import Keystore
 
 WORLD = next(iter(paper_worlds(1, sizes=(5,), seed=3)))
 OPTIONS = {"gaca": {}, "cbba": {"score": "minsum"}}
@@ -148,7 +151,7 @@ def in_range_mutation(draw: st.DrawFn) -> Mutation:
     owner = draw(st.integers(-m, n - 1))
     order = draw(st.integers(0, m - 1))
     bid = draw(st.sampled_from([0.0, 3.5, 1e9, float("inf")]))
-    shift = draw(st.integers(-1, 1))  # further ahead: the known defect below
+    shift = draw(st.integers(-1, 1))  # further ahead needs keys (see the test below)
 
     def mutate(state: AgentState) -> AgentState:
         z, o, y = np.array(state.z), np.array(state.o), np.array(state.y)
@@ -180,22 +183,74 @@ def test_a_state_that_passes_never_makes_gaca_raise_or_conflict(mutate: Mutation
     assert len(routes) == len(set(routes))  # no task in two honest robots' routes
 
 
-@pytest.mark.xfail(strict=True, reason="known defect (found 2026-12-16, stop 9): a robot "
-                   "claiming an iteration 2-3 ahead of its own, in a state that passes "
-                   "check_state, makes honest robots hold the same task under 10 % loss "
-                   "in about 7 % of seeds (shift 2: 22 of 300, shift 3: 3 of 300)")
-def test_an_attacker_claiming_a_later_iteration_cannot_make_honest_robots_conflict() -> None:
-    def ahead(shift: int) -> Mutation:
-        return lambda state: _edit_payload(state, lambda p: p.update(
-            iteration=p["iteration"] + shift))
+def _conflicts(agents: list, attacker: int) -> bool:
+    """Whether two honest robots hold the same task."""
+    routes = [task for agent in agents if agent.agent_id != attacker for task in agent.route()]
+    return len(routes) != len(set(routes))
 
-    for shift in (2, 3):
-        for seed in range(60):
-            agents = run(WORLD, "gaca", attacker=2, mutate=ahead(shift), seed=seed, loss=0.1)
-            routes = [task for agent in agents if agent.agent_id != 2
-                      for task in agent.route()]
-            assert len(routes) == len(set(routes)), (shift, seed)
 
+def _ahead(shift: int) -> Mutation:
+    return lambda state: _edit_payload(state, lambda p: p.update(
+        iteration=p["iteration"] + shift))
+
+
+def test_a_state_claiming_a_later_iteration_is_stopped_by_keys_not_by_checks() -> None:
+    """Why this stays open without a keystore (it was a strict xfail: found 2026-12-16).
+
+    A state whose ``iteration`` is 2-3 ahead of its sender's, with lists consistent with
+    its digest, passes ``check_state`` and makes honest receivers adopt its lists and skip
+    ahead (``GacaAgent._adopt``); under 10 % loss only some of them get it, and in a few
+    seeds two honest robots then hold the same task (measured: shift 2 in 22 of 300 seeds,
+    shift 3 in 3 of 300). No check on the state alone can refuse it, because it is exactly
+    what an honest robot ahead sends, and adopting that is how a restarted or late robot
+    (or the smaller side of a healed partition) rejoins: below, a robot restarted at
+    iteration 1 rejoins only by adopting a neighbour's state three or more iterations
+    ahead. A rule against states ahead would lock such robots out; a quorum of senders
+    would not help either, since without keys one forger speaks under every id. What
+    stops it is a keystore: a state under robot 2's id that robot 2 did not seal is
+    dropped before it is decoded. (Robot 2 itself, holding its keys, could still lie: the
+    algorithms assume honest robots, see docs/trust.md.)"""
+    from gaca_ros import codec
+    from gaca_ros.codec import StateMessage
+    from gaca_ros.trust import Trust, TrustError, create_keystore
+
+    # 1. an honest robot ahead: a restarted robot adopts it (the behaviour a check would break)
+    world = next(iter(paper_worlds(1, sizes=(10,), seed=3)))  # 7 rounds: time to restart
+    adj = adjacency_from_edges(world.n_agents, topology_edges("full", world))
+    agents = [make_allocator("gaca", world, i, adjacency=adj) for i in range(world.n_agents)]
+    for round_ in range(30):
+        if round_ == 3:
+            agents[0] = make_allocator("gaca", world, 0, adjacency=adj)  # restarted
+        for agent in agents:
+            agent.local_step()
+        states = [agent.outgoing_state() for agent in agents]
+        if round_ == 3:
+            behind = states[0].payload["iteration"]
+            ahead = [s.payload["iteration"] - behind for s in states[1:]]
+            assert min(ahead) >= 2  # every state it hears is ahead
+            for state in states:
+                check_state(state, world.n_agents, world.n_tasks)  # and passes
+        for i, agent in enumerate(agents):
+            agent.incoming_states([s for s in states if s.sender in adj[i]])
+        if all(agent.converged() for agent in agents):
+            break
+    assert agents[0].counters.get("adopted", 0) >= 1 and not _conflicts(agents, -1)
+    # 2. the forged state ahead passes the same checks and, without keys, can still win
+    conflicted = [seed for seed in range(40) if _conflicts(
+        run(WORLD, "gaca", attacker=2, mutate=_ahead(2), seed=seed, loss=0.1), 2)]
+    assert conflicted, "the attack no longer works: update this test and docs/trust.md"
+    # 3. with a keystore the forger's state never reaches the checks
+    keys_dir = create_keystore(Path(tempfile.mkdtemp()) / "keys", robots=WORLD.n_agents)
+    keys = Keystore.load(keys_dir)
+    forged = _ahead(2)(run(WORLD, "gaca", rounds=1)[2].outgoing_state())
+    text = codec.encode_state(StateMessage("w", 1, forged, conv=()),
+                              n_agents=WORLD.n_agents, n_tasks=WORLD.n_tasks)
+    receiver = Trust(keys, "robot/0")
+    with pytest.raises(TrustError, match="unsigned"):  # an outsider: no seal at all
+        receiver.open(text)
+    signer, _ = receiver.open(Trust(keys, "robot/1").seal_to_robots(text, range(5)))
+    with pytest.raises(TrustError, match="not_allowed"):  # an insider, not robot 2
+        receiver.admit(signer, "state", {"sender": 2})
 
 
 def _numbers_every_run(z: list[int], o: list[int]) -> bool:
