@@ -10,6 +10,9 @@ under robot ``--victim``'s id, built from the world message alone:
   unauthenticated, every other robot adopts it and stops on a one-round allocation.
 * ``z999`` (case 3): the victim's round-1 state with every owner 999 for rounds 2-9, which
   wait in the other robots' inboxes for those rounds; unchecked, they raise IndexError.
+* ``flood`` (issue 23): the ``z999`` states, over and over at ``--rate`` states per second,
+  for ``--seconds`` from the first honest state on: enough to push honest states out of
+  the readers' history of the shared state topic if nothing else does.
 
 ``--sign-as IDENTITY`` seals the forgeries as that identity from ``--keystore``, as a robot
 seals its states (a MAC per robot; signed with a version-1 keystore): an insider, holding
@@ -69,7 +72,8 @@ def forgeries(world_text: str, attack: str, victim: int) -> list[str]:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--attack", choices=("final", "z999"), required=True)
+    p.add_argument("--attack", choices=("final", "z999", "flood"), required=True)
+    p.add_argument("--rate", type=float, default=5000.0, help="flood: states per second")
     p.add_argument("--world", type=Path, required=True)
     p.add_argument("--victim", type=int, default=2)
     p.add_argument("--seconds", type=float, default=5.0)
@@ -84,7 +88,8 @@ def main() -> None:
     pub = node.create_publisher(String, topics.STATE, qos.state(20))
     bursts: list[tuple[float, list[str]]] = []  # (until, texts)
     world_text = args.world.read_text(encoding="utf-8")
-    texts = forgeries(world_text, args.attack, args.victim)
+    texts = forgeries(world_text, "z999" if args.attack == "flood" else args.attack,
+                      args.victim)
     robots = range(codec.decode_world(world_text).world.n_agents)
     # world id -> its forgeries (sealed as the robots seal states), until the robots start
     worlds = {json.loads(texts[0])["world_id"]: [trust.seal_to_robots(t, robots)
@@ -100,8 +105,13 @@ def main() -> None:
 
     node.create_subscription(String, topics.STATE, on_state, qos.state(20))
     next_burst = time.monotonic()
+    flood = {"since": 0.0, "sent": 0}
     try:
         while rclpy.ok():
+            if args.attack == "flood" and bursts and time.monotonic() < bursts[0][0]:
+                _flood(pub, bursts[0][1], args.rate, flood)
+                rclpy.spin_once(node, timeout_sec=0.0)
+                continue
             rclpy.spin_once(node, timeout_sec=PERIOD)
             if not args.ready.exists() and pub.get_subscription_count() >= args.robots:
                 args.ready.write_text("ready")
@@ -118,6 +128,22 @@ def main() -> None:
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
+
+
+def _flood(pub, texts: list[str], rate: float, flood: dict) -> None:
+    """Publish what is due at ``rate`` per second since the flood began (at most 200 in a
+    go, so the subscription is still served); the count so far goes to stdout each 1000."""
+    now = time.monotonic()
+    if not flood["since"]:
+        flood["since"] = now
+    due = min(200, int((now - flood["since"]) * rate) - flood["sent"])
+    for k in range(due):
+        pub.publish(String(data=texts[(flood["sent"] + k) % len(texts)]))
+    if due > 0 and (flood["sent"] + due) // 1000 > flood["sent"] // 1000:
+        print(f"flood: {flood['sent'] + due} sent in {now - flood['since']:.1f} s", flush=True)
+    flood["sent"] += max(due, 0)
+    if due <= 0:
+        time.sleep(0.0005)
 
 
 if __name__ == "__main__":

@@ -94,6 +94,20 @@ def test_the_mmap_threshold_set_in_process_returns_freed_blocks(how):
     assert growth < 2 if how == "configured" else growth > 15
 
 
+def test_a_flood_of_dropped_messages_is_said_once_per_window():
+    """Before: each drop was logged throttled by kind, one line per 5 s, the same for three
+    forged states as for 25,000: nothing told an operator the robots were flooded."""
+    from gaca_ros.ros.rejects import FloodMeter
+
+    meter = FloodMeter(window=5.0, threshold=100)
+    said = [meter.dropped("semantics" if k % 4 else "spoofed", 0.01 * k) for k in range(300)]
+    assert [k for k, text in enumerate(said) if text] == [99]  # once in the window
+    assert said[99] == ("flooded: 100 messages dropped in 1.0 s (75 semantics, 25 spoofed); "
+                        "honest states may be lost with them (docs/trust.md, floods)")
+    assert all(meter.dropped("unauthenticated", 6.0 + 0.05 * k) is None for k in range(99))
+    assert meter.dropped("unauthenticated", 11.5) is None  # a new window: 99 were not one
+
+
 def test_limits_refuse_a_world_with_the_reason():
     limits = WorkLimits(max_agents=50, max_tasks=1000, max_tasks_per_agent=200)
     assert limits.refusal(5, 1000) is None and limits.refusal(50, 1000) is None
@@ -272,6 +286,27 @@ def test_a_state_with_owner_999_is_dropped_and_nobody_gives_the_world_up(
     assert all(r.counters.dropped.get("semantics", 0) > 0
                for i, r in results.items() if i != VICTIM)
     assert results[VICTIM].counters.dropped.get("spoofed", 0) > 0
+
+
+@pytest.mark.slow
+def test_robots_under_a_flood_of_forged_states_keep_running_and_say_they_are_flooded(
+        tmp_path, ros_domain_id, coordinator_for, wait_until):
+    """Issue 23: the forger floods the state topic (robot 2's id, owners 999, 5,000 per
+    second asked) for 5 s from the first honest state on, with no keystore. Every robot
+    still finishes the world (none crashes or hangs), says it is flooded, and allocates
+    the next world like the simulator; before, each drop reason got its throttled line and
+    nothing said how many there were."""
+    msg, after = WorldMessage("flood:1", SMALL, "gaca"), WorldMessage("flood:2", SMALL, "gaca")
+    coordinator = coordinator_for(None)
+    with fleet(tmp_path, ros_domain_id, attack="flood", world=msg,
+               wait_until=wait_until) as processes:
+        results = coordinator.run(msg)
+        log = processes[0].log_path.read_text()
+        assert same_as_simulator(coordinator.run(after), SMALL)
+    assert sorted(results) == list(range(ROBOTS))
+    flooded = {line.split("]")[2].strip(" [:") for line in log.splitlines()
+               if "flooded: 100 messages dropped" in line}
+    assert flooded >= {f"robot_{i}" for i in range(ROBOTS) if i != VICTIM}, flooded
 
 
 @pytest.mark.slow

@@ -5,13 +5,15 @@ says so in its log. A flood of bad messages must not flood the log too, so the l
 throttled, per node and per message kind: one line per ``LOG_THROTTLE`` seconds for each
 kind, so that a flood of bad worlds does not hide the one forged state that follows. The
 line goes to the node's own logger, so it carries the node's name. A node that will take
-any message because it has no keystore says so once, at start (:func:`warn_if_insecure`).
+any message because it has no keystore says so once, at start (:func:`warn_if_insecure`);
+one that drops messages by the hundred says it is flooded (:class:`FloodMeter`).
 """
 
 from __future__ import annotations
 
 import time
 import weakref
+from collections import Counter
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -21,6 +23,9 @@ if TYPE_CHECKING:
 
 #: Seconds between two log lines about dropped messages of one kind at one node.
 LOG_THROTTLE = 5.0
+#: Messages dropped within one :data:`LOG_THROTTLE` window from which a node is flooded:
+#: honest traffic drops a few (a late state of another world, a resend seen twice).
+FLOOD_DROPS = 100
 
 # node -> kind -> monotonic time of its last line (rclpy's own throttle is per call site,
 # which is this one line for every kind)
@@ -42,3 +47,28 @@ def warn_if_insecure(trust: Trust, who: str, *, node: Node) -> None:
     warning = trust.insecure_warning(who)
     if warning is not None:
         node.get_logger().warning(warning)
+
+
+class FloodMeter:
+    """Counts a node's dropped messages per window of :data:`LOG_THROTTLE` seconds and
+    returns the one warning of a window in which they reach :data:`FLOOD_DROPS`: a flood
+    of forged or garbage messages can push honest ones out of the readers' history (the
+    state topic is one unkeyed instance, every writer shares its history), and an operator
+    must hear of it even when each drop looks routine."""
+
+    def __init__(self, window: float = LOG_THROTTLE, threshold: int = FLOOD_DROPS) -> None:
+        self.window, self.threshold = window, threshold
+        self._since = -window
+        self._count: Counter[str] = Counter()
+
+    def dropped(self, reason: str, now: float) -> str | None:
+        """Note one drop for ``reason`` at ``now`` (monotonic seconds)."""
+        if now - self._since >= self.window:
+            self._since, self._count = now, Counter()
+        self._count[reason] += 1
+        total = sum(self._count.values())
+        if total != self.threshold:
+            return None
+        causes = ", ".join(f"{n} {r}" for r, n in self._count.most_common())
+        return (f"flooded: {total} messages dropped in {now - self._since:.1f} s ({causes}); "
+                "honest states may be lost with them (docs/trust.md, floods)")

@@ -71,7 +71,7 @@ from gaca_ros.core.state_checks import StateError, check_state
 from gaca_ros.ros import params, qos, topics
 from gaca_ros.ros.limits import WorkLimits
 from gaca_ros.ros.memory import configure_process
-from gaca_ros.ros.rejects import log_rejected, warn_if_insecure
+from gaca_ros.ros.rejects import FloodMeter, log_rejected, warn_if_insecure
 from gaca_ros.ros.rounds import Outcome, RoundSync, RoundTiming, start_world
 from gaca_ros.solve import ORACLE_LABEL
 from gaca_ros.trust import Trust, TrustError, robot_identity
@@ -226,6 +226,7 @@ class RobotNode(Node):
             self.get_logger().error(f"allocation job failed: {exc!r}")))
 
         self._early: deque[str] = self._early_memory()
+        self._flood = FloodMeter()
         self._early_dropped: Counter[str] = Counter()  # reason -> states dropped between worlds
         self._peers: set[int] = set()  # robots heard in any world (DDS has matched them)
 
@@ -332,6 +333,8 @@ class RobotNode(Node):
                 return
             log_rejected("state", exc, node=self)
             run.dropped[reason] += 1
+            if (flooded := self._flood.dropped(reason, time.monotonic())) is not None:
+                self.get_logger().warning(flooded)
             return
         self._peers.add(state.sender)
         self._worker.submit(lambda: self._step(run, lambda now: self._offer(run, state, now)))
