@@ -83,13 +83,14 @@ def main(argv: list[str] | None = None) -> int:
                 msg = WorldMessage(f"flood:{k}", world, "gaca")
                 if forger is None:  # it floods from the first honest state of world 0 on
                     (run_dir / "world.json").write_text(codec.encode_world(msg))
-                    log = open(run_dir / "forger.log", "wb")  # noqa: SIM115 - kept open
-                    forger = subprocess.Popen(
-                        [sys.executable, str(FORGER), "--attack", "flood", "--rate",
-                         str(args.rate), "--world", str(run_dir / "world.json"), "--robots",
-                         str(args.robots), "--ready", str(run_dir / "ready")],
-                        env=env, cwd=run_dir, start_new_session=True, stdout=log,
-                        stderr=subprocess.STDOUT)
+                    with open(run_dir / "forger.log", "wb") as log:
+                        forger = subprocess.Popen(
+                            [sys.executable, str(FORGER), "--attack", "flood", "--rate",
+                             str(args.rate), "--seconds", "1e9", "--world",
+                             str(run_dir / "world.json"), "--robots", str(args.robots),
+                             "--ready", str(run_dir / "ready")],
+                            env=env, cwd=run_dir, start_new_session=True, stdout=log,
+                            stderr=subprocess.STDOUT)
                     while not (run_dir / "ready").exists() and forger.poll() is None:
                         time.sleep(0.1)
                 started = time.monotonic()
