@@ -446,6 +446,7 @@ class Trust:
         self._signer = keystore.signer(identity) if keystore and identity else None
         self._verifier = keystore.verifier() if keystore else None
         self._macs = keystore.peer_macs(identity) if keystore and identity else None
+        self._own = f"{_MACED} {identity} " if keystore and identity else None
         #: every robot on the roster: the receivers of a fleet-mode state
         self._robots = tuple(sorted(int(i.split("/", 1)[1]) for i in keystore.keys
                                     if role(i) == "robot")) if keystore else ()
@@ -474,6 +475,12 @@ class Trust:
         """``text`` for every robot on the roster (fleet-mode states: the roster, not a
         world, says who the robots are), as :meth:`seal_to_robots` seals it."""
         return self.seal_to_robots(text, self._robots)
+
+    def sealed_here(self, text: str) -> bool:
+        """Whether ``text`` carries this node's own tags: its echo on a shared topic, even
+        one older than the echo memory (it has no tag for its sender, so opening it would
+        fail as ``no_mac``). A forger gains nothing by it: this node drops the text anyway."""
+        return self._own is not None and text.startswith(self._own)
 
     def insecure_warning(self, who: str) -> str | None:
         """The one warning a node logs at start without a keystore (None with one)."""

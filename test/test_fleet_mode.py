@@ -328,6 +328,31 @@ def test_a_node_without_a_keystore_warns_once_at_start():
     assert "gaca keystore create" in lines[0]
 
 
+def test_a_restarted_robot_that_hears_an_epoch_before_it_sends_is_not_silent():
+    """Seen in the signed dynamic fleet run (issue 23): a robot process that heard a
+    neighbour's epoch before it had sent its first state took that for a silence of
+    infinite length, emitted ``silent`` with ``seconds: inf``, and the event's encoding
+    raised in the state callback, which killed the process (its peers then lost it)."""
+    a, b = OnlineRobot(0, (0.0, 0.0)), OnlineRobot(1, (5.0, 0.0))
+    now = 0.0
+    for robot in (a, b):
+        robot.task_released(Task("t", (2.0, 2.0), 0.0), now)
+    while a.spec is None or set(a.spec.roster) != {0, 1}:
+        states = a.tick(now), b.tick(now)
+        a.receive(states, now)
+        b.receive(states, now)
+        now += 0.05
+        assert now < 20
+    fresh = OnlineRobot(1, (5.0, 0.0))  # robot 1's process restarted: it never sent
+    fresh.receive([a.tick(now)], now)
+    fresh.receive([a.tick(now + 0.05)], now + 0.05)
+    assert fresh.spec is not None
+    events = fresh.drain_events()
+    assert "silent" not in [e["event"] for e in events]
+    for event in events:
+        wire.encode_event(1, event)
+
+
 def test_timeouts_scale_with_the_time_scale():
     from gaca_ros.ros.fleet_mode.run import FleetModeConfig
 

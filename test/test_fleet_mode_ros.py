@@ -90,6 +90,9 @@ def test_a_signed_fleet_robot_takes_only_sealed_states_and_signed_tasks(ros_cont
         node._tick(node._now())
         assert sent and all(text.startswith("gaca/mac1 robot/0 1=") for text in sent)
         assert Trust(keys, "robot/2").open(sent[-1])[0] == "robot/0"
+        node._echoes.clear()  # an echo older than the echo memory: still no drop
+        node._on_state(String(data=sent[-1]))
+        assert node.dropped == {"unauthenticated": 6}
     finally:
         node.destroy_node()
     insecure = FleetRobotNode(1, context=ros_context)  # no keystore: goal poses are tasks

@@ -82,16 +82,16 @@ print(rss() - before)
 """
 
 
-@pytest.mark.parametrize("how", ["plain", "configured"])
-def test_the_mmap_threshold_set_in_process_returns_freed_blocks(how):
+def test_the_mmap_threshold_set_in_process_returns_freed_blocks():
     """glibc reads ``MALLOC_MMAP_THRESHOLD_`` only at exec; ``configure_process`` sets the
-    same with ``mallopt``: freed 20 MB blocks go back (plain: the raised dynamic threshold
-    keeps the second block's 20 MB on the heap)."""
+    same with ``mallopt``: freed 20 MB blocks go back. (Without it the raised dynamic
+    threshold usually keeps the second block's 20 MB on the heap, but not always: where
+    the heap cannot grow glibc maps the block anyway, so that case is not asserted here;
+    ``test_a_robots_memory_returns_after_oversized_states[by hand]`` is the real check.)"""
     env = {k: v for k, v in os.environ.items() if k not in memory_env({})}
-    done = subprocess.run([sys.executable, "-c", _THREE_BLOCKS, how], env=env, check=True,
-                          capture_output=True, text=True)
-    growth = float(done.stdout)
-    assert growth < 2 if how == "configured" else growth > 15
+    done = subprocess.run([sys.executable, "-c", _THREE_BLOCKS, "configured"], env=env,
+                          check=True, capture_output=True, text=True)
+    assert float(done.stdout) < 2
 
 
 def test_a_flood_of_dropped_messages_is_said_once_per_window():

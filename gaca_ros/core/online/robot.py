@@ -342,8 +342,8 @@ class OnlineRobot:
         newcomer does, and then proposes an epoch with itself back in (even if its peers
         never noticed the silence, so that the tasks it gave up are allocated again).
         """
-        silent = now - self._last_sent
-        if not silent >= self.settings.dropout or self.spec is None \
+        silent = now - self._last_sent  # infinite before its first state: no silence
+        if not silent >= self.settings.dropout or math.isinf(silent) or self.spec is None \
                 or set(self.spec.roster) <= {self.robot_id}:
             return
         self._last_sent = now  # once per silence

@@ -200,7 +200,7 @@ class FleetRobotNode(Node):
                 self._status(task_id, "cancelled", None, None, now)
 
     def _on_state(self, msg: String) -> None:
-        if msg.data in self._echoes:
+        if msg.data in self._echoes or self.trust.sealed_here(msg.data):
             return
         try:
             signer, body = self.trust.open(msg.data)
