@@ -11,7 +11,7 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(include=[PACKAGE, f"{PACKAGE}.*"]),
-    package_data={PACKAGE: ["ros/fastdds_memory.xml"]},
+    package_data={PACKAGE: ["ros/runner/fastdds_memory.xml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
@@ -29,13 +29,13 @@ setup(
     entry_points={
         "console_scripts": [
             "gaca = gaca_ros.cli:main",
-            "robot = gaca_ros.ros.robot_node:main",
-            "fault_robot = gaca_ros.ros.fault_robot_node:main",
-            "coordinator = gaca_ros.ros.coordinator_node:main",
-            "oracle = gaca_ros.ros.oracle_node:main",
-            "fleet_sim = gaca_ros.ros.fleet_mode.sim_node:main",
-            "task_feeder = gaca_ros.ros.fleet_mode.feeder_node:main",
-            "fleet_observer = gaca_ros.ros.fleet_mode.observer_node:main",
+            "robot = gaca_ros.ros.nodes.robot:main",
+            "fault_robot = gaca_ros.ros.nodes.fault_robot:main",
+            "coordinator = gaca_ros.ros.nodes.coordinator:main",
+            "oracle = gaca_ros.ros.nodes.oracle:main",
+            "fleet_sim = gaca_ros.ros.nodes.fleet_sim:main",
+            "task_feeder = gaca_ros.ros.nodes.task_feeder:main",
+            "fleet_observer = gaca_ros.ros.nodes.fleet_observer:main",
         ],
     },
 )

@@ -1,5 +1,6 @@
-# Parameters of the `oracle` node: the defaults it declares (gaca_ros.ros.params reads
-# this file) and the file launch hands it. Descriptions and ranges: gaca_ros/ros/params.py.
+# Parameters of the `oracle` node: the defaults it declares
+# (gaca_ros.ros.protocol.params reads this file) and the file launch hands it. Descriptions
+# and ranges: gaca_ros/ros/protocol/params.py.
 gaca_oracle:
   ros__parameters:
     solver: cbc

@@ -1,5 +1,6 @@
-# Parameters of the `robot` node: the defaults it declares (gaca_ros.ros.params reads
-# this file) and the file launch hands it. Descriptions and ranges: gaca_ros/ros/params.py.
+# Parameters of the `robot` node: the defaults it declares
+# (gaca_ros.ros.protocol.params reads this file) and the file launch hands it. Descriptions
+# and ranges: gaca_ros/ros/protocol/params.py.
 # `/**` applies them to every robot node of a process (robot_ids runs several).
 /**:
   ros__parameters:

@@ -4,7 +4,7 @@
         protocol:=paper sizes:=20 per_size:=5 algorithms:=gaca,cbba-minsum
 
 Which processes start with which parameters is decided by tested Python
-(``gaca_ros.ros.launch_args.nodes_from_launch_arguments``), the same description the scripted
+(``gaca_ros.ros.runner.launch_args.nodes_from_launch_arguments``), the same description the scripted
 ``gaca experiment --transport ros`` uses; this file only declares the arguments and maps the
 description onto launch actions. Every node gets its ``config/*.yaml`` (the very file its
 declared defaults come from) and then the fleet's values for it. Isolate DDS yourself when needed (e.g. run inside
@@ -18,8 +18,8 @@ from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from gaca_ros.ros.launch_args import launch_arguments, nodes_from_launch_arguments
-from gaca_ros.ros.params import config_files
+from gaca_ros.ros.runner.launch_args import launch_arguments, nodes_from_launch_arguments
+from gaca_ros.ros.protocol.params import config_files
 
 
 def _fleet(context):

@@ -24,9 +24,9 @@ from pathlib import Path
 
 from gaca_ros.core.generate import protocol_worlds, random_world
 from gaca_ros.core.simulator import simulate
-from gaca_ros.experiment import parse_algorithms, run_experiment
-from gaca_ros.report import format_summary, summarize
-from gaca_ros.solve import RunSettings
+from gaca_ros.lab.experiment import parse_algorithms, run_experiment
+from gaca_ros.lab.report import format_summary, summarize
+from gaca_ros.service import RunSettings
 
 LABELS = ("gaca,gaca+refine,cbba-minsum,cbba-minsum+refine,"
           "cbba-discounted,cbba-discounted+refine")

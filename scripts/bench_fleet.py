@@ -44,8 +44,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gaca_ros.core.online import Scenario, Task, random_scenario, run_online  # noqa: E402
 from gaca_ros.core.online.scenario import dump_scenarios  # noqa: E402
-from gaca_ros.ros.fleet_mode.report import observed_run  # noqa: E402
-from gaca_ros.ros.fleet_mode.run import FleetModeConfig, run_fleet  # noqa: E402
+from gaca_ros.ros.runner.fleet_report import observed_run  # noqa: E402
+from gaca_ros.ros.runner.fleet_mode import FleetModeConfig, run_fleet  # noqa: E402
 
 
 def _done_counts(events: list[dict[str, Any]]) -> dict[str, int]:

@@ -37,7 +37,7 @@ def _status_mb(field: str) -> float:
 def _allocate(algorithm: str, options: dict, n_agents: int, n_tasks: int, seed: int,
               out: multiprocessing.Queue) -> None:
     """Child process: allocate one world and report (cpu s, wall s, iterations, RSS)."""
-    from gaca_ros.codec import StateMessage, encode_state
+    from gaca_ros.wire.codec import StateMessage, encode_state
     from gaca_ros.core.generate import random_world
     from gaca_ros.core.simulator import simulate
 

@@ -34,7 +34,7 @@ from gaca_ros.core.online import (OnlineSettings, Scenario, Task, hindsight_worl
                                   random_scenario, run_online, summarize)
 from gaca_ros.core.online.sim import RobotFleet, simulate_online  # noqa: E402
 from gaca_ros.core.simulator import simulate  # noqa: E402
-from gaca_ros.online_eval import hindsight  # noqa: E402
+from gaca_ros.lab.online_eval import hindsight  # noqa: E402
 
 METHODS = ("gaca", "gaca-off", "cbba", "greedy")
 

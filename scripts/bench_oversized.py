@@ -65,26 +65,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--robot-env", action="append", default=[], metavar="NAME=VALUE",
                    help="an environment variable for the robot process (repeatable)")
     p.add_argument("--without-memory-env", action="store_true",
-                   help="leave out gaca_ros.ros.memory's variables (the robot as before)")
+                   help="leave out gaca_ros.ros.runner.memory's variables (the robot as before)")
     p.add_argument("--between-worlds", action="store_true",
                    help="send no world first: the robot is idle, between two worlds")
     args = p.parse_args(argv)
     robot_env = dict(item.split("=", 1) for item in args.robot_env)
 
-    from gaca_ros.ros.netns import dds_env, isolate_current_thread, isolation
+    from gaca_ros.ros.runner.netns import dds_env, isolate_current_thread, isolation
 
     mode = isolate_current_thread()  # before rclpy: this process and the robot share it
     import rclpy
     from std_msgs.msg import String
 
-    from gaca_ros import codec
-    from gaca_ros.codec import WorldMessage
+    from gaca_ros.wire import codec
+    from gaca_ros.wire.codec import WorldMessage
     from gaca_ros.core.generate import random_world
-    from gaca_ros.ros import params, qos, topics
-    from gaca_ros.ros.domain import DomainLease
-    from gaca_ros.ros.fleet_spec import NodeSpec
-    from gaca_ros.ros.memory import memory_env
-    from gaca_ros.ros.supervise import start_node, stop_processes
+    from gaca_ros.ros.protocol import params, topics
+    from gaca_ros.ros.nodes import qos
+    from gaca_ros.ros.runner.domain import DomainLease
+    from gaca_ros.ros.runner.spec import NodeSpec
+    from gaca_ros.ros.runner.memory import memory_env
+    from gaca_ros.ros.runner.supervise import start_node, stop_processes
 
     with DomainLease() as lease, tempfile.TemporaryDirectory(prefix="gaca-oversized-") as tmp:
         spec = NodeSpec("robot", "robot_0", params.merged(params.ROBOT, {"robot_ids": [0]}))

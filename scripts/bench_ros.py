@@ -12,7 +12,7 @@ Each algorithm runs in a fleet of its own (robots + coordinator; the oracle only
 ``--oracle``, since its MILP solves compete for the same cores), followed in the same
 sitting by the *floor*: the same processes layout (robot count, robots per process, state
 QoS, executor) exchanging messages of the algorithm's mean state size all-to-all for
-``--floor-rounds`` rounds with no allocation work (:mod:`gaca_ros.ros.floor_node`). Every
+``--floor-rounds`` rounds with no allocation work (:mod:`gaca_ros.ros.nodes.floor`). Every
 process runs in a private network namespace (``isolation="netns"``: no namespace, no run).
 
 Figures per algorithm: ROS == in-process (routes, costs, iterations per world), time per
@@ -39,13 +39,13 @@ from pathlib import Path
 from typing import Sequence
 
 from gaca_ros.core.generate import paper_worlds
-from gaca_ros.ros.domain import DomainLease
-from gaca_ros.ros.fleet import FleetConfig, run_ros_experiment
-from gaca_ros.ros.fleet_spec import FleetError, NodeSpec
-from gaca_ros.ros.netns import dds_env, isolation
-from gaca_ros.ros.supervise import FleetProcess, start_node, stop_processes
-from gaca_ros.solve import ORACLE_LABEL, RunSettings, solve_world
-from gaca_ros.trust import create_keystore
+from gaca_ros.ros.runner.domain import DomainLease
+from gaca_ros.ros.runner.experiment import FleetConfig, run_ros_experiment
+from gaca_ros.ros.runner.spec import FleetError, NodeSpec
+from gaca_ros.ros.runner.netns import dds_env, isolation
+from gaca_ros.ros.runner.supervise import FleetProcess, start_node, stop_processes
+from gaca_ros.service import ORACLE_LABEL, RunSettings, solve_world
+from gaca_ros.wire.trust import create_keystore
 
 _TICKS = os.sysconf("SC_CLK_TCK")
 

@@ -26,8 +26,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from gaca_ros import codec
-from gaca_ros.codec import StateMessage
+from gaca_ros.wire import codec
+from gaca_ros.wire.codec import StateMessage
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.simulator import simulate
 from gaca_ros.core.world import World

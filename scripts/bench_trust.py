@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from gaca_ros.core.generate import paper_worlds
-from gaca_ros.trust import Keystore, Trust, create_keystore, robot_identity
+from gaca_ros.wire.trust import Keystore, Trust, create_keystore, robot_identity
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from profile_round import replay as replay_rounds  # noqa: E402  (the same round, timed)

@@ -23,15 +23,15 @@ import time
 from collections import Counter
 from typing import Callable
 
-from gaca_ros import codec
-from gaca_ros.codec import StateMessage
+from gaca_ros.wire import codec
+from gaca_ros.wire.codec import StateMessage
 from gaca_ros.core.algorithms import make_allocator
 from gaca_ros.core.generate import paper_worlds
 from gaca_ros.core.simulator import default_max_rounds
 from gaca_ros.core.state_checks import check_state
 from gaca_ros.core.topology import world_adjacency
 from gaca_ros.core.world import World, world_from_dict
-from gaca_ros.solve import RunSettings, algorithm_options, label_settings
+from gaca_ros.service import RunSettings, algorithm_options, label_settings
 
 #: The components of a round, in the order the robot runs them.
 COMPONENTS = ("local_step", "outgoing_state", "encode", "decode", "check_state",

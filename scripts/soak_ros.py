@@ -27,10 +27,10 @@ from typing import Sequence
 
 from gaca_ros.core.generate import paper_worlds
 from gaca_ros.core.metrics import allocation_problems
-from gaca_ros.records import read_records
-from gaca_ros.ros.fleet import FleetConfig, run_ros_experiment
-from gaca_ros.ros.supervise import FleetProcess
-from gaca_ros.solve import ORACLE_LABEL, RunSettings
+from gaca_ros.lab.records import read_records
+from gaca_ros.ros.runner.experiment import FleetConfig, run_ros_experiment
+from gaca_ros.ros.runner.supervise import FleetProcess
+from gaca_ros.service import ORACLE_LABEL, RunSettings
 
 #: Seconds between two looks at the records file (to see how many worlds are done).
 LOOK_PERIOD = 1.0

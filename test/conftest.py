@@ -17,8 +17,8 @@ from typing import Callable, Iterator
 
 import pytest
 
-from gaca_ros.ros.domain import DomainLease
-from gaca_ros.ros.netns import isolate_current_thread
+from gaca_ros.ros.runner.domain import DomainLease
+from gaca_ros.ros.runner.netns import isolate_current_thread
 
 _ISOLATION: str | None = None
 

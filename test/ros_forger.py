@@ -32,12 +32,13 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from std_msgs.msg import String
 
-from gaca_ros import codec
-from gaca_ros.codec import StateMessage
+from gaca_ros.wire import codec
+from gaca_ros.wire.codec import StateMessage
 from gaca_ros.core.algorithms import make_allocator
 from gaca_ros.core.topology import diameter, world_adjacency
-from gaca_ros.ros import qos, topics
-from gaca_ros.trust import Keystore, Trust, body_of
+from gaca_ros.ros.nodes import qos
+from gaca_ros.ros.protocol import topics
+from gaca_ros.wire.trust import Keystore, Trust, body_of
 
 #: Seconds between two bursts of forgeries: a handful per world, as in the issue, not a
 #: flood (a flood pushes honest states out of the readers' history, another attack).

@@ -6,13 +6,13 @@ import dataclasses
 
 import pytest
 
-from gaca_ros import codec
-from gaca_ros.campaign import Campaign, Traffic, job_run
-from gaca_ros.codec import CodecError, OracleMessage, ResultMessage
+from gaca_ros.wire import codec
+from gaca_ros.lab.campaign import Campaign, Traffic, job_run
+from gaca_ros.wire.codec import CodecError, OracleMessage, ResultMessage
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.simulator import simulate
-from gaca_ros.records import Record
-from gaca_ros.solve import InputError, RunSettings
+from gaca_ros.lab.records import Record
+from gaca_ros.service import InputError, RunSettings
 
 WORLDS = [random_world(3, 7, seed=5, index=k, name=f"w{k}") for k in range(2)]
 
@@ -89,7 +89,7 @@ def test_labels_set_refine_and_exchange_on_the_published_world():
 
 
 def test_only_the_oracle_among_centralized_solvers_runs_over_ros(monkeypatch):
-    from gaca_ros import solve
+    from gaca_ros import service as solve
 
     monkeypatch.setitem(solve.CENTRALIZED, "other", solve.CENTRALIZED["milp"])
     with pytest.raises(InputError, match="in-process only"):

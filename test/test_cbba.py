@@ -9,19 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gaca_ros.core.cbba import (
-    Action,
-    CbbaAgent,
-    MinsumDetours,
-    default_lost_after,
-    discounted_log_gains,
-    insertion_geometry,
-    minsum_scores,
-    outbids,
-    outbids_many,
-    table_action,
-    table_actions,
-)
+from gaca_ros.core.cbba.agent import (Action, CbbaAgent, MinsumDetours, default_lost_after,
+                                      discounted_log_gains, insertion_geometry, minsum_scores,
+                                      outbids, outbids_many, table_action, table_actions)
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, readonly
 from gaca_ros.core.metrics import allocation_problems

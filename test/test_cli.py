@@ -12,8 +12,8 @@ from gaca_ros.cli import build_parser, main
 from gaca_ros.cli.demo import demo_outputs, describe_routes
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.world import dump_worlds
-from gaca_ros.records import Record, read_records
-from gaca_ros.solve import RunSettings
+from gaca_ros.lab.records import Record, read_records
+from gaca_ros.service import RunSettings
 
 
 @pytest.fixture

@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gaca_ros import codec
-from gaca_ros.codec import (CodecError, Counters, OracleMessage, ResultMessage, StateMessage,
-                            WorldMessage)
+from gaca_ros.wire import codec
+from gaca_ros.wire.codec import (CodecError, Counters, OracleMessage, ResultMessage, StateMessage,
+                                 WorldMessage)
 from gaca_ros.core.algorithms import make_allocator
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.interface import AgentState, readonly
@@ -307,7 +307,7 @@ def test_a_codec_reads_its_schemas_from_the_directory_given(tmp_path):
 def test_short_numeric_lists_are_checked_exactly_as_long_ones(ndarray, monkeypatch):
     """Lists up to ``SMALL_LIST`` long are checked in plain Python: same values, types,
     read-only arrays and refusal reasons as the vectorised path."""
-    from gaca_ros import schema
+    from gaca_ros.wire import schema
 
     node = schema.compile_schema({"type": "array", "x-ndarray": ndarray})
     values = [[], [1, 2.5], [None, 1.0], [float("inf")], [10**400], [10**300, 1], [2**63],

@@ -48,7 +48,7 @@ def test_colcon_builds_the_package_with_its_executables(tmp_path):
     # source tree's
     site = next((install / "lib").glob("python3*/site-packages"))
     probe = subprocess.run(
-        [sys.executable, "-c", "import gaca_ros, gaca_ros.codec as c, gaca_ros.ros.params as p; "
+        [sys.executable, "-c", "import gaca_ros, gaca_ros.wire.codec as c, gaca_ros.ros.protocol.params as p; "
          "print(gaca_ros.__file__); print(c.default_codec().directory); print(p.config_dir())"],
         cwd=tmp_path, env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"},
         capture_output=True, text=True, timeout=120)

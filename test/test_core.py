@@ -51,7 +51,7 @@ def test_nothing_below_the_command_line_imports_it():
 
 
 def test_the_campaign_and_the_service_layer_need_no_ros():
-    modules = ["campaign.py", "solve.py", "experiment.py", "records.py", "report.py"]
+    modules = ["lab/campaign.py", "service.py", "lab/experiment.py", "lab/records.py", "lab/report.py"]
     offenders = [f"{name}: {n}" for name in modules for n in imported_modules(PACKAGE / name)
                  if n.split(".")[0] in ROS]
     assert offenders == []

@@ -11,8 +11,8 @@ import pytest
 from gaca_ros.cli import main
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.world import dump_worlds
-from gaca_ros.experiment import pending_work, run_experiment, run_pending
-from gaca_ros.solve import RunSettings
+from gaca_ros.lab.experiment import pending_work, run_experiment, run_pending
+from gaca_ros.service import RunSettings
 
 distributed = pytest.importorskip("distributed")
 LABELS = ("gaca", "cbba-minsum", "milp")

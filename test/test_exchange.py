@@ -8,8 +8,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gaca_ros import codec
-from gaca_ros.codec import StateMessage
+from gaca_ros.wire import codec
+from gaca_ros.wire.codec import StateMessage
 from gaca_ros.core.algorithms import make_allocator
 from gaca_ros.core.exchange import (ExchangeAgent, Move, digest, propose, resolve, saving)
 from gaca_ros.core.generate import random_world
@@ -216,7 +216,7 @@ def test_robot_round_protocol_reproduces_the_simulator(algorithm: str, topology:
     phase, with the options a world message carries."""
     from test_ros_rounds import Bus, assert_matches_simulator, outcomes
 
-    from gaca_ros.codec import WorldMessage
+    from gaca_ros.wire.codec import WorldMessage
 
     world = random_world(6, 18, seed=10)
     options = {"exchange": True}

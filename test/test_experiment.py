@@ -6,15 +6,15 @@ import math
 
 import pytest
 
-import gaca_ros.experiment as experiment
-import gaca_ros.solve as solve
+import gaca_ros.lab.experiment as experiment
+import gaca_ros.service as solve
 from gaca_ros.cli import main
 from gaca_ros.core.generate import random_world, regenerate_world
 from gaca_ros.core.world import dump_worlds
-from gaca_ros.experiment import parse_algorithms, pending_work, run_experiment
-from gaca_ros.records import Record, RecordWriter, csv_path, read_records
-from gaca_ros.report import format_summary, paper_targets, summarize, variety_cells
-from gaca_ros.solve import InputError, RunSettings
+from gaca_ros.lab.experiment import parse_algorithms, pending_work, run_experiment
+from gaca_ros.lab.records import Record, RecordWriter, csv_path, read_records
+from gaca_ros.lab.report import format_summary, paper_targets, summarize, variety_cells
+from gaca_ros.service import InputError, RunSettings
 
 LABELS = ("gaca", "cbba-minsum", "milp")
 
@@ -248,7 +248,7 @@ def test_paper_targets_judge_the_claims():
 
 
 def test_cli_ros_transport_hands_over_to_the_fleet(tmp_path, world_file, monkeypatch, capsys):
-    fleet = pytest.importorskip("gaca_ros.ros.fleet")
+    fleet = pytest.importorskip("gaca_ros.ros.runner.experiment")
     seen = {}
 
     def fake_fleet(worlds, labels, out, config, *, progress):
@@ -268,7 +268,7 @@ def test_cli_ros_transport_hands_over_to_the_fleet(tmp_path, world_file, monkeyp
 
 
 def test_cli_ros_fleet_failure_exits_1(tmp_path, world_file, monkeypatch, capsys):
-    fleet = pytest.importorskip("gaca_ros.ros.fleet")
+    fleet = pytest.importorskip("gaca_ros.ros.runner.experiment")
 
     def broken(*args, **kwargs):
         raise fleet.FleetError("robot-0 exited with code 1")

@@ -9,15 +9,15 @@ import math
 import pytest
 import yaml
 
-from gaca_ros.codec import CodecError
+from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.online.robot import EVENT_KINDS, OnlineRobot, OnlineSettings
 from gaca_ros.core.online.scenario import Task, scenario_from_dict
-from gaca_ros.ros import params, topics
-from gaca_ros.ros.fleet_mode import wire
-from gaca_ros.ros.fleet_mode.config import FLEET_ROBOT
-from gaca_ros.ros.fleet_mode.feeder_node import parse_cancels, timeline
-from gaca_ros.ros.fleet_mode.gate import RoundGate
-from gaca_ros.ros.fleet_mode.motion import Body
+from gaca_ros.ros.protocol import params, topics
+from gaca_ros.wire import fleet as wire
+from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT
+from gaca_ros.ros.nodes.task_feeder import parse_cancels, timeline
+from gaca_ros.ros.protocol.gate import RoundGate
+from gaca_ros.ros.protocol.motion import Body
 
 SCENARIO = {"name": "s", "speed": 1.0,
             "robots": [{"id": 0, "start": [0, 0]}, {"id": 1, "start": [10, 0]}],
@@ -251,7 +251,7 @@ def test_bad_cancels_are_refused(text):
 # ------------------------------------------------------------------ observation
 
 def test_event_log_keeps_shared_facts_once():
-    from gaca_ros.ros.fleet_mode.observer_node import EventLog
+    from gaca_ros.ros.nodes.fleet_observer import EventLog
 
     log = EventLog()
     log.released("a", (1.0, 1.0), 0.0)
@@ -274,7 +274,7 @@ def test_event_log_keeps_shared_facts_once():
 
 
 def test_robot_groups_isolate_killed_and_joining_robots():
-    from gaca_ros.ros.fleet_mode.sim_node import robot_groups
+    from gaca_ros.ros.nodes.fleet_sim import robot_groups
 
     scenario = scenario_from_dict({**SCENARIO, "robots": [
         {"id": i, "start": [i, 0]} for i in range(5)]})
@@ -293,7 +293,7 @@ def test_robot_defaults_are_the_online_defaults():
 
 
 def test_timeouts_scale_with_the_time_scale():
-    from gaca_ros.ros.fleet_mode.run import FleetModeConfig
+    from gaca_ros.ros.runner.fleet_mode import FleetModeConfig
 
     slow, fast = FleetModeConfig(time_scale=1.0).rules, FleetModeConfig(time_scale=20.0).rules
     assert slow.dropout == OnlineSettings().dropout
@@ -306,7 +306,7 @@ def test_timeouts_scale_with_the_time_scale():
 
 def test_message_definitions_include_every_dependency():
     pytest.importorskip("rclpy")
-    from gaca_ros.ros.fleet_mode.bag import message_definition
+    from gaca_ros.ros.runner.bag import message_definition
 
     text = message_definition("nav_msgs/msg/Path")
     blocks = [line[5:] for line in text.splitlines() if line.startswith("MSG: ")]
@@ -322,7 +322,7 @@ def test_bag_written_from_serialized_messages_reads_back(tmp_path):
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
-    from gaca_ros.ros.fleet_mode.bag import BagWriter, read_counts, read_messages
+    from gaca_ros.ros.runner.bag import BagWriter, read_counts, read_messages
 
     bag = BagWriter(tmp_path / "b")
     bag.add_topic("/robot_0/pose", PoseStamped)
@@ -345,7 +345,7 @@ def test_bag_written_from_serialized_messages_reads_back(tmp_path):
 
 
 def test_path_length_of_a_sampled_path():
-    from gaca_ros.ros.fleet_mode.observer_node import path_length
+    from gaca_ros.ros.nodes.fleet_observer import path_length
 
     assert path_length([(0, 0, 0), (1, 3, 4), (2, 3, 4), (3, 3, 0)]) == pytest.approx(9.0)
     assert math.isclose(path_length([(0, 1, 1)]), 0.0)

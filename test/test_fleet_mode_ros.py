@@ -21,8 +21,8 @@ pytest.importorskip("rclpy")
 
 from gaca_ros.core.online.scenario import load_scenario  # noqa: E402
 from gaca_ros.core.online.sim import run_online  # noqa: E402
-from gaca_ros.ros.fleet_mode.report import observed_run, write_fleet_outputs  # noqa: E402
-from gaca_ros.ros.fleet_mode.run import FleetModeConfig, WallTiming, run_fleet  # noqa: E402
+from gaca_ros.ros.runner.fleet_report import observed_run, write_fleet_outputs  # noqa: E402
+from gaca_ros.ros.runner.fleet_mode import FleetModeConfig, WallTiming, run_fleet  # noqa: E402
 
 slow = pytest.mark.slow
 
@@ -30,9 +30,9 @@ slow = pytest.mark.slow
 def test_fleet_robot_declares_its_table(ros_context):
     from rclpy.parameter import Parameter
 
-    from gaca_ros.ros import params
-    from gaca_ros.ros.fleet_mode.config import FLEET_ROBOT
-    from gaca_ros.ros.fleet_mode.robot_node import FleetRobotNode
+    from gaca_ros.ros.protocol import params
+    from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT
+    from gaca_ros.ros.nodes.fleet_robot import FleetRobotNode
 
     node = FleetRobotNode(7, context=ros_context)
     try:
@@ -215,8 +215,8 @@ def test_static_scenario_gives_the_online_simulators_allocation(static_run):
 @slow
 def test_no_coordinator_or_oracle_runs(static_run):
     _, _, watch = static_run
-    assert "gaca_ros.ros.robot_node" in watch.modules  # robots in fleet mode
-    assert "gaca_ros.ros.fleet_mode.sim_node" in watch.modules
+    assert "gaca_ros.ros.nodes.robot" in watch.modules  # robots in fleet mode
+    assert "gaca_ros.ros.nodes.fleet_sim" in watch.modules
     assert not {m for m in watch.modules if "coordinator" in m or "oracle" in m}
 
 
@@ -259,7 +259,7 @@ def test_kill_join_cancel_and_tasks_from_anyone(dynamic_run, tmp_path):
 
 @slow
 def test_bag_reads_back_with_every_fleet_topic(dynamic_run):
-    from gaca_ros.ros.fleet_mode.bag import read_counts, read_messages
+    from gaca_ros.ros.runner.bag import read_counts, read_messages
 
     scenario, fleet, _ = dynamic_run
     bag = fleet.out / "bag"

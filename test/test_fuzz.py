@@ -23,14 +23,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gaca_ros import codec
-from gaca_ros.codec import REASONS, CodecError, StateMessage, WorldMessage
+from gaca_ros.wire import codec
+from gaca_ros.wire.codec import REASONS, CodecError, StateMessage, WorldMessage
 from gaca_ros.core.algorithms import ALGORITHMS
 from gaca_ros.core.state_checks import StateError, check_state
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.simulator import simulate
 from gaca_ros.core.topology import diameter, world_adjacency
-from gaca_ros.ros.rounds import DROP_REASONS, RoundSync, RoundTiming, start_world
+from gaca_ros.ros.protocol.rounds import DROP_REASONS, RoundSync, RoundTiming, start_world
 
 WORLD = random_world(5, 8, seed=2, name="fuzz")
 TOPOLOGY = "ring"  # robot 0 hears 1 and 4 only: 2 and 3 are strangers to it
@@ -445,8 +445,9 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from gaca_ros.ros import qos, topics  # noqa: E402
-from gaca_ros.ros.robot_node import RobotNode  # noqa: E402
+from gaca_ros.ros.nodes import qos  # noqa: E402
+from gaca_ros.ros.protocol import topics  # noqa: E402
+from gaca_ros.ros.nodes.robot import RobotNode  # noqa: E402
 
 #: Mutated states pushed through the node.
 NODE_MESSAGES = 1500

@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from gaca_ros.core.gaca.config import GacaConfig
 from gaca_ros.core.generate import random_world
-from gaca_ros.core.grouping import (cut_at_starts, group_tasks, nearest_neighbor_edges,
-                                    open_loops, paths_from_edges, resolve_conflicts)
+from gaca_ros.core.gaca.grouping import (cut_at_starts, group_tasks, nearest_neighbor_edges,
+                                         open_loops, paths_from_edges, resolve_conflicts)
 from gaca_ros.core.simulator import simulate
 
 

@@ -1,6 +1,6 @@
 """Robots on separate hosts: network namespaces joined by veth links, real IP between them.
 
-Each test builds a :class:`~gaca_ros.ros.netns.Lan` of its own: three host namespaces on a
+Each test builds a :class:`~gaca_ros.ros.runner.netns.Lan` of its own: three host namespaces on a
 bridge in a switch namespace, addresses on 10.77.0.0/24 and no other route, so DDS crosses
 real links and can reach nothing outside. The fleet runs on UDPv4 only (shared memory would
 carry the data past the links) with discovery over the subnet: the coordinator and robot 0
@@ -30,12 +30,12 @@ from gaca_ros.core.generate import random_world
 from gaca_ros.core.metrics import allocation_problems
 from gaca_ros.core.simulator import simulate
 from gaca_ros.core.world import World, dump_worlds
-from gaca_ros.records import Record, read_records
-from gaca_ros.ros.domain import DomainLease
-from gaca_ros.ros.fleet_spec import fleet_nodes
-from gaca_ros.ros.netns import MULTICAST_ROUTE
-from gaca_ros.ros.supervise import FleetProcess, stop_processes
-from gaca_ros.ros.netns import SUBNET, Host, Lan, LanUnavailable, lan_env, start_fleet
+from gaca_ros.lab.records import Record, read_records
+from gaca_ros.ros.runner.domain import DomainLease
+from gaca_ros.ros.runner.spec import fleet_nodes
+from gaca_ros.ros.runner.netns import MULTICAST_ROUTE
+from gaca_ros.ros.runner.supervise import FleetProcess, stop_processes
+from gaca_ros.ros.runner.netns import SUBNET, Host, Lan, LanUnavailable, lan_env, start_fleet
 
 pytestmark = pytest.mark.slow  # namespaces, links and fleets of processes
 

@@ -7,10 +7,10 @@ import pytest
 from gaca_ros.cli import main
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.world import dump_worlds, load_worlds
-from gaca_ros.experiment import run_experiment
-from gaca_ros.plotting import example_world, plot_all, plot_example, plot_heatmap
-from gaca_ros.records import Record, RecordWriter, read_records
-from gaca_ros.report import report_markdown
+from gaca_ros.lab.experiment import run_experiment
+from gaca_ros.viz.plotting import example_world, plot_all, plot_example, plot_heatmap
+from gaca_ros.lab.records import Record, RecordWriter, read_records
+from gaca_ros.lab.report import report_markdown
 
 
 def synthetic_records() -> list[Record]:

@@ -9,9 +9,9 @@ import pytest
 
 from gaca_ros.core.simulator import RunResult
 from gaca_ros.core.world import make_world
-from gaca_ros.records import (Record, RecordError, RecordWriter, csv_path, read_records,
-                              record_from_run)
-from gaca_ros.solve import InputError, LabelParts, algorithm_label, parse_label
+from gaca_ros.lab.records import (Record, RecordError, RecordWriter, csv_path, read_records,
+                                  record_from_run)
+from gaca_ros.service import InputError, LabelParts, algorithm_label, parse_label
 
 
 def sample(world: str = "w0", label: str = "gaca", **changes) -> Record:

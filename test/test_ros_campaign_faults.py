@@ -23,18 +23,19 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from gaca_ros import codec  # noqa: E402
-from gaca_ros.codec import WorldMessage  # noqa: E402
+from gaca_ros.wire import codec  # noqa: E402
+from gaca_ros.wire.codec import WorldMessage  # noqa: E402
 from gaca_ros.core.generate import random_world  # noqa: E402
 from gaca_ros.core.simulator import simulate  # noqa: E402
 from gaca_ros.core.world import World, dump_worlds  # noqa: E402
-from gaca_ros.records import Record, read_records  # noqa: E402
-from gaca_ros.ros import params, qos, topics  # noqa: E402
-from gaca_ros.ros.fleet_spec import NodeSpec, fleet_nodes  # noqa: E402
-from gaca_ros.ros.netns import dds_env, isolation  # noqa: E402
-from gaca_ros.ros.supervise import FleetProcess, start_node, stop_processes  # noqa: E402
-from gaca_ros.trust import (COORDINATOR_IDENTITY, Keystore, Trust, body_of,  # noqa: E402
-                            create_keystore)
+from gaca_ros.lab.records import Record, read_records  # noqa: E402
+from gaca_ros.ros.protocol import params, topics  # noqa: E402
+from gaca_ros.ros.nodes import qos  # noqa: E402
+from gaca_ros.ros.runner.spec import NodeSpec, fleet_nodes  # noqa: E402
+from gaca_ros.ros.runner.netns import dds_env, isolation  # noqa: E402
+from gaca_ros.ros.runner.supervise import FleetProcess, start_node, stop_processes  # noqa: E402
+from gaca_ros.wire.trust import (COORDINATOR_IDENTITY, Keystore, Trust, body_of,  # noqa: E402
+                                 create_keystore)
 
 
 class Bus:
@@ -128,7 +129,7 @@ def assert_like_the_simulator(records: list[Record], worlds: list[World],
 
 
 def test_fleet_roles_are_read_from_node_names_in_the_coordinators_namespace():
-    from gaca_ros.ros.coordinator_node import fleet_roles
+    from gaca_ros.ros.nodes.coordinator import fleet_roles
 
     names = [("robot_0", "/"), ("robot_2", "/"), ("robot", "/"), ("robot_1", "/other"),
              ("monitor", "/"), ("gaca_oracle", "/other"), ("gaca_coordinator", "/"),

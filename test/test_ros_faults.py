@@ -19,19 +19,20 @@ from pathlib import Path
 import pytest
 
 from gaca_ros.cli import main
-from gaca_ros.codec import Counters, ResultMessage, StateMessage, WorldMessage
+from gaca_ros.wire.codec import Counters, ResultMessage, StateMessage, WorldMessage
 from gaca_ros.core.algorithms import ALGORITHMS
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.metrics import allocation_problems
 from gaca_ros.core.simulator import Faults, simulate
 from gaca_ros.core.world import dump_worlds
-from gaca_ros.records import read_records
-from gaca_ros.ros import fleet, params
-from gaca_ros.ros.coordinator_node import Job, job_run
-from gaca_ros.ros.fleet import FleetConfig, run_ros_experiment
-from gaca_ros.ros.faults import FaultInjector, FaultSettings
-from gaca_ros.ros.fleet_spec import FaultPlan, fleet_nodes, parse_fault
-from gaca_ros.ros.rounds import Outcome, RoundSync, RoundTiming, start_world
+from gaca_ros.lab.records import read_records
+from gaca_ros.ros.runner import experiment as fleet
+from gaca_ros.ros.protocol import params
+from gaca_ros.ros.nodes.coordinator import Job, job_run
+from gaca_ros.ros.runner.experiment import FleetConfig, run_ros_experiment
+from gaca_ros.ros.protocol.faults import FaultInjector, FaultSettings
+from gaca_ros.ros.runner.spec import FaultPlan, fleet_nodes, parse_fault
+from gaca_ros.ros.protocol.rounds import Outcome, RoundSync, RoundTiming, start_world
 
 WORLD = random_world(5, 10, seed=1, name="faults")
 #: Short waits for a dead robot, as a fault experiment would set them.

@@ -18,13 +18,14 @@ from gaca_ros.core.algorithms import ALGORITHMS
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.simulator import simulate
 from gaca_ros.core.world import dump_worlds
-from gaca_ros.records import read_records
-from gaca_ros.ros import netns, params, supervise
-from gaca_ros.ros.domain import DOMAIN_RANGE, DomainLease
-from gaca_ros.ros.fleet import FleetConfig, FleetError, run_ros_experiment
-from gaca_ros.ros.fleet_spec import fleet_nodes
-from gaca_ros.ros.launch_args import launch_arguments, nodes_from_launch_arguments
-from gaca_ros.solve import RunSettings
+from gaca_ros.lab.records import read_records
+from gaca_ros.ros.runner import netns, supervise
+from gaca_ros.ros.protocol import params
+from gaca_ros.ros.runner.domain import DOMAIN_RANGE, DomainLease
+from gaca_ros.ros.runner.experiment import FleetConfig, FleetError, run_ros_experiment
+from gaca_ros.ros.runner.spec import fleet_nodes
+from gaca_ros.ros.runner.launch_args import launch_arguments, nodes_from_launch_arguments
+from gaca_ros.service import RunSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -114,7 +115,7 @@ def start_hanging_fleet(tmp_path: Path, wait_until) -> tuple[subprocess.Popen, P
     (tmp_path / "w.json").write_text(dump_worlds([random_world(3, 5, seed=1, name="hang")]))
     run_dir = tmp_path / "run"
     script = textwrap.dedent(f"""
-        from gaca_ros.ros.fleet import FleetConfig, run_ros_experiment
+        from gaca_ros.ros.runner.experiment import FleetConfig, run_ros_experiment
         run_ros_experiment({str(tmp_path / 'w.json')!r}, ["cbba-minsum"],
                            {str(tmp_path / 'r.jsonl')!r}, FleetConfig(
                                robots=2, world_timeout=600.0, run_dir={str(run_dir)!r}))

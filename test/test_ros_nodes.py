@@ -20,21 +20,22 @@ from rcl_interfaces.msg import Log  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 from visualization_msgs.msg import MarkerArray  # noqa: E402
 
-from gaca_ros import codec  # noqa: E402
-from gaca_ros.codec import WorldMessage  # noqa: E402
+from gaca_ros.wire import codec  # noqa: E402
+from gaca_ros.wire.codec import WorldMessage  # noqa: E402
 from gaca_ros.core.algorithms import ALGORITHMS  # noqa: E402
 from gaca_ros.core.generate import random_world  # noqa: E402
 from gaca_ros.core.simulator import simulate  # noqa: E402
 from gaca_ros.core.world import dump_worlds  # noqa: E402
-from gaca_ros.records import read_records  # noqa: E402
-from gaca_ros.ros import params, qos, topics  # noqa: E402
-from gaca_ros.ros.coordinator_node import CoordinatorNode  # noqa: E402
-from gaca_ros.ros.oracle_node import OracleNode  # noqa: E402
-from gaca_ros.ros import robot_node  # noqa: E402
-from gaca_ros.ros.fault_robot_node import FaultRobotNode  # noqa: E402
-from gaca_ros.ros.robot_node import RobotNode, make_robots  # noqa: E402
-from gaca_ros.trust import (COORDINATOR_IDENTITY, KEYSTORE_ENV, Keystore, Trust,  # noqa: E402
-                            create_keystore)
+from gaca_ros.lab.records import read_records  # noqa: E402
+from gaca_ros.ros.protocol import params, topics  # noqa: E402
+from gaca_ros.ros.nodes import qos  # noqa: E402
+from gaca_ros.ros.nodes.coordinator import CoordinatorNode  # noqa: E402
+from gaca_ros.ros.nodes.oracle import OracleNode  # noqa: E402
+from gaca_ros.ros.nodes import robot as robot_node  # noqa: E402
+from gaca_ros.ros.nodes.fault_robot import FaultRobotNode  # noqa: E402
+from gaca_ros.ros.nodes.robot import RobotNode, make_robots  # noqa: E402
+from gaca_ros.wire.trust import (COORDINATOR_IDENTITY, KEYSTORE_ENV, Keystore, Trust,  # noqa: E402
+                                 create_keystore)
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 #: Parameters every rclpy node declares by itself.

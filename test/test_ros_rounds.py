@@ -12,12 +12,12 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from gaca_ros.codec import StateMessage, WorldMessage
+from gaca_ros.wire.codec import StateMessage, WorldMessage
 from gaca_ros.core.algorithms import ALGORITHMS
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.simulator import simulate
 from gaca_ros.core.world import World, make_world
-from gaca_ros.ros.rounds import Outcome, RoundSync, RoundTiming, start_world
+from gaca_ros.ros.protocol.rounds import Outcome, RoundSync, RoundTiming, start_world
 
 TIMING = RoundTiming(round_timeout=3.0, dropout_timeout=6.0, resend_period=0.2)
 
@@ -205,16 +205,16 @@ def test_timing_must_be_positive():
 def test_code_defaults_agree_with_the_parameter_files():
     """``RoundTiming()`` and the codec's limits are what a fleet runner or a library caller
     gets without parameters; they must be the nodes' defaults, which come from config/."""
-    from gaca_ros.codec import DEFAULT_MAX_BYTES
+    from gaca_ros.wire.codec import DEFAULT_MAX_BYTES
     from gaca_ros.core.world import DEFAULT_MAX_AGENTS, DEFAULT_MAX_TASKS
-    from gaca_ros.ros import params
+    from gaca_ros.ros.protocol import params
 
     robot = params.defaults(params.ROBOT)
     assert RoundTiming() == RoundTiming(robot["round_timeout"], robot["dropout_timeout"],
                                         robot["resend_period"])
     assert robot["max_message_bytes"] == DEFAULT_MAX_BYTES
     # a robot decodes what the schema allows and refuses, with a reason, what it would not
-    # allocate in time (gaca_ros.ros.limits), so its limits sit within the codec's
+    # allocate in time (gaca_ros.ros.protocol.limits), so its limits sit within the codec's
     assert robot["max_agents"] <= DEFAULT_MAX_AGENTS and robot["max_tasks"] <= DEFAULT_MAX_TASKS
 
 

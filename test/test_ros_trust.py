@@ -5,7 +5,7 @@ robot keeps after oversized states.
 
 The test process stands in for the coordinator (it publishes worlds, signed when the fleet
 has a keystore, and reads the results); robots run as fleet processes
-(:func:`~gaca_ros.ros.supervise.start_node`); the attacker is ``test/ros_forger.py``.
+(:func:`~gaca_ros.ros.runner.supervise.start_node`); the attacker is ``test/ros_forger.py``.
 """
 
 from __future__ import annotations
@@ -21,12 +21,12 @@ from typing import Callable, Iterator
 import pytest
 
 from gaca_ros.core.generate import random_world
-from gaca_ros.ros import params
-from gaca_ros.ros.fleet_spec import fleet_nodes, node_table
-from gaca_ros.ros.limits import WorkLimits
-from gaca_ros.ros.memory import MMAP_THRESHOLD, PROFILE, memory_env
-from gaca_ros.ros.netns import dds_env, isolation
-from gaca_ros.trust import COORDINATOR_IDENTITY, Keystore, Trust, create_keystore
+from gaca_ros.ros.protocol import params
+from gaca_ros.ros.runner.spec import fleet_nodes, node_table
+from gaca_ros.ros.protocol.limits import WorkLimits
+from gaca_ros.ros.runner.memory import MMAP_THRESHOLD, PROFILE, memory_env
+from gaca_ros.ros.runner.netns import dds_env, isolation
+from gaca_ros.wire.trust import COORDINATOR_IDENTITY, Keystore, Trust, create_keystore
 
 
 # ------------------------------------------------------------------ pure parts
@@ -70,12 +70,13 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from gaca_ros import codec  # noqa: E402
-from gaca_ros.codec import ResultMessage, WorldMessage  # noqa: E402
+from gaca_ros.wire import codec  # noqa: E402
+from gaca_ros.wire.codec import ResultMessage, WorldMessage  # noqa: E402
 from gaca_ros.core.simulator import simulate  # noqa: E402
-from gaca_ros.ros import qos, topics  # noqa: E402
-from gaca_ros.ros.robot_node import PROBE_NODE  # noqa: E402
-from gaca_ros.ros.supervise import FleetProcess, start_node, stop_processes  # noqa: E402
+from gaca_ros.ros.nodes import qos  # noqa: E402
+from gaca_ros.ros.protocol import topics  # noqa: E402
+from gaca_ros.ros.nodes.robot import PROBE_NODE  # noqa: E402
+from gaca_ros.ros.runner.supervise import FleetProcess, start_node, stop_processes  # noqa: E402
 
 FORGER = Path(__file__).with_name("ros_forger.py")
 ROBOTS = 5
@@ -256,7 +257,7 @@ def test_robots_started_with_a_robot_id_get_unique_node_names(ros_context, ros_d
                                                              wait_until, tmp_path):
     """Case 9: ``-p robot_id:=K`` used to name every robot node ``/robot``."""
     env = dds_env(ros_domain_id)
-    procs = [subprocess.Popen([sys.executable, "-m", "gaca_ros.ros.robot_node", "--ros-args",
+    procs = [subprocess.Popen([sys.executable, "-m", "gaca_ros.ros.nodes.robot", "--ros-args",
                                "-p", f"robot_id:={k}"], env=env, cwd=tmp_path,
                               start_new_session=True, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL) for k in (1, 3)]
@@ -293,7 +294,7 @@ DROPOUT = 10.0
 def test_an_oversized_state_between_worlds_is_not_kept_for_the_next(ros_context):
     """Case 9: a robot between worlds keeps states for the next one (a neighbour may start
     it first); it used to keep oversized ones too, each for good until that world began."""
-    from gaca_ros.ros.robot_node import RobotNode
+    from gaca_ros.ros.nodes.robot import RobotNode
 
     robot = RobotNode(0, context=ros_context)
     try:
@@ -311,7 +312,7 @@ def test_a_robots_memory_returns_after_oversized_states(tmp_path, ros_context, r
                                                         wait_until):
     """Case 9: three 20 MB states, each dropped as ``size``, used to leave a robot ~60 MB
     larger for good (glibc's raised mmap threshold kept 40 MB of heap, Fast DDS's reader
-    pool one 20 MB payload; ``gaca_ros.ros.memory``); now it is back within 10 MB. The
+    pool one 20 MB payload; ``gaca_ros.ros.runner.memory``); now it is back within 10 MB. The
     robot's result counts all three, so the memory is measured after it took them."""
     spec, = (s for s in fleet_nodes(robots=1, robot={"dropout_timeout": DROPOUT})
              if s.is_robot)

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from gaca_ros.cli import main as gaca
-from gaca_ros.trust import (COORDINATOR_IDENTITY, KEYSTORE_ENV, Keystore, Trust, TrustError,
-                            body_of, create_keystore, may_send, robot_identity)
+from gaca_ros.wire.trust import (COORDINATOR_IDENTITY, KEYSTORE_ENV, Keystore, Trust, TrustError,
+                                 body_of, create_keystore, may_send, robot_identity)
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from importlib import import_module
 from typing import Sequence
 
 from gaca_ros.core.world import WorldError
-from gaca_ros.solve import InputError
+from gaca_ros.service import InputError
 
 #: Subcommand modules under gaca_ros.cli, in help order.
 SUBCOMMANDS = ("demo", "solve", "worlds", "experiment", "plot", "scenarios", "online",

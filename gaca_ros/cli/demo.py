@@ -19,10 +19,10 @@ from pathlib import Path
 from gaca_ros.cli import UsageError
 from gaca_ros.core.generate import paper_worlds
 from gaca_ros.core.world import World
-from gaca_ros.experiment import parse_algorithms, run_experiment
-from gaca_ros.records import Record, csv_path, read_records
-from gaca_ros.report import format_summary, summarize
-from gaca_ros.solve import ORACLE_LABEL, RunSettings, preflight
+from gaca_ros.lab.experiment import parse_algorithms, run_experiment
+from gaca_ros.lab.records import Record, csv_path, read_records
+from gaca_ros.lab.report import format_summary, summarize
+from gaca_ros.service import ORACLE_LABEL, RunSettings, preflight
 
 DEMO_ALGORITHMS = "gaca,cbba-minsum,cbba-discounted"
 #: Records file of a demo, inside ``--out-dir``.
@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
         path.unlink(missing_ok=True)
     out = args.out_dir / RECORDS
     if args.transport == "ros":
-        from gaca_ros.ros.fleet import FleetConfig, run_ros_experiment
+        from gaca_ros.ros.runner.experiment import FleetConfig, run_ros_experiment
 
         fleet = run_ros_experiment(worlds, labels, out, FleetConfig(settings=settings),
                                    progress=sys.stderr)
@@ -107,8 +107,8 @@ def run(args: argparse.Namespace) -> int:
         run_experiment(worlds, labels, out, settings=settings, progress=sys.stderr)
         where = "in-process simulator"
     records = read_records(out)
-    from gaca_ros.plotting import plot_all  # matplotlib loads only here
-    from gaca_ros.report import write_report
+    from gaca_ros.viz.plotting import plot_all  # matplotlib loads only here
+    from gaca_ros.lab.report import write_report
 
     figures = plot_all(records, args.out_dir, world_seed=args.world_seed)
     report = write_report(records, figures, args.out_dir / REPORT, source=out)

@@ -5,8 +5,8 @@ already there. Exit codes: 0 done, 1 an algorithm raised (records so far are kep
 input (nothing written), 130 interrupted (records so far are kept).
 
 With ``--transport ros``, ``--kill``, ``--restart`` and ``--late`` inject process faults
-(``gaca_ros.ros.fleet.FaultPlan``; see ``docs/ros_reliability.md``) and ``--round-timeout``
-and ``--dropout-timeout`` set how long robots wait for a silent neighbour.
+(``gaca_ros.ros.runner.experiment.FaultPlan``; see ``docs/ros_reliability.md``) and
+``--round-timeout`` and ``--dropout-timeout`` set how long robots wait for a silent neighbour.
 """
 
 from __future__ import annotations
@@ -19,13 +19,13 @@ from gaca_ros.cli import UsageError
 from gaca_ros.cli.solve import add_run_arguments, settings_from_args
 from gaca_ros.core.generate import PROTOCOLS, protocol_worlds
 from gaca_ros.core.world import World, load_worlds
-from gaca_ros.experiment import EXECUTORS, parse_algorithms, run_experiment
-from gaca_ros.records import read_records
-from gaca_ros.report import format_summary, summarize
-from gaca_ros.ros import fleet
-from gaca_ros.ros.fleet import FaultPlan, parse_fault
-from gaca_ros.ros.rounds import RoundTiming
-from gaca_ros.solve import RunSettings, preflight
+from gaca_ros.lab.experiment import EXECUTORS, parse_algorithms, run_experiment
+from gaca_ros.lab.records import read_records
+from gaca_ros.lab.report import format_summary, summarize
+from gaca_ros.ros.runner import experiment as fleet
+from gaca_ros.ros.runner.experiment import FaultPlan, parse_fault
+from gaca_ros.ros.protocol.rounds import RoundTiming
+from gaca_ros.service import RunSettings, preflight
 
 TRANSPORTS = ("inproc", "ros")
 DEFAULT_ALGORITHMS = "gaca,cbba-discounted,cbba-minsum"
@@ -149,8 +149,8 @@ def run(args: argparse.Namespace) -> int:
 def run_ros(worlds: list[World], labels: tuple[str, ...], out: Path,
             settings: RunSettings, *, timing: RoundTiming = RoundTiming(),
             faults: FaultPlan = FaultPlan()) -> None:
-    """``--transport ros``: ``gaca_ros.ros.fleet`` (pure Python; the nodes it starts need
-    rclpy) runs one node per robot and writes the same records (its coordinator uses
+    """``--transport ros``: ``gaca_ros.ros.runner.experiment`` (pure Python; the nodes it
+    starts need rclpy) runs one node per robot and writes the same records (its coordinator uses
     ``records.record_from_run``)."""
     robots = max(w.n_agents for w in worlds)
     try:

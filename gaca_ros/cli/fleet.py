@@ -17,8 +17,8 @@ from gaca_ros.cli import UsageError
 from gaca_ros.cli.online import DEFAULTS, check_out_dir
 from gaca_ros.core.online.robot import OnlineSettings
 from gaca_ros.core.online.scenario import load_scenario
-from gaca_ros.online_eval import OUTPUT_FILES
-from gaca_ros.ros.fleet_mode.feeder_node import parse_cancels
+from gaca_ros.lab.online_eval import OUTPUT_FILES
+from gaca_ros.ros.nodes.task_feeder import parse_cancels
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -55,9 +55,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from gaca_ros.ros.fleet_mode.report import write_fleet_outputs
-    from gaca_ros.ros.fleet_mode.run import FleetModeConfig, run_fleet
-    from gaca_ros.ros.fleet_spec import FleetError
+    from gaca_ros.ros.runner.fleet_report import write_fleet_outputs
+    from gaca_ros.ros.runner.fleet_mode import FleetModeConfig, run_fleet
+    from gaca_ros.ros.runner.spec import FleetError
 
     scenario = load_scenario(args.scenario)  # bad input: refused before anything runs
     check_out_dir(args.out)

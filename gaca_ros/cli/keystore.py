@@ -1,4 +1,4 @@
-"""``gaca keystore``: create a signing keystore for a fleet (see ``gaca_ros.trust``)."""
+"""``gaca keystore``: create a signing keystore for a fleet (see ``gaca_ros.wire.trust``)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from gaca_ros.cli import UsageError
-from gaca_ros.trust import KEYSTORE_ENV, Keystore, create_keystore
+from gaca_ros.wire.trust import KEYSTORE_ENV, Keystore, create_keystore
 
 
 def register(sub: argparse._SubParsersAction) -> None:

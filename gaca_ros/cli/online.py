@@ -16,7 +16,7 @@ from gaca_ros.cli import UsageError
 from gaca_ros.core.algorithms import ALGORITHMS
 from gaca_ros.core.online.robot import OnlineSettings
 from gaca_ros.core.online.scenario import load_scenario
-from gaca_ros.online_eval import OUTPUT_FILES, evaluate, write_outputs
+from gaca_ros.lab.online_eval import OUTPUT_FILES, evaluate, write_outputs
 
 DEFAULTS = OnlineSettings()
 

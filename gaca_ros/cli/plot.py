@@ -12,7 +12,7 @@ from pathlib import Path
 
 from gaca_ros.cli import UsageError
 from gaca_ros.core.world import load_worlds
-from gaca_ros.records import read_records
+from gaca_ros.lab.records import read_records
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -43,8 +43,8 @@ def run(args: argparse.Namespace) -> int:
     worlds = {w.name: w for w in load_worlds(args.worlds)} if args.worlds else None
     if args.example is not None and args.example not in {r.world for r in records}:
         raise UsageError(f"--example: no records for world '{args.example}'")
-    from gaca_ros.plotting import plot_all  # matplotlib only loads for this subcommand
-    from gaca_ros.report import write_report
+    from gaca_ros.viz.plotting import plot_all  # matplotlib only loads for this subcommand
+    from gaca_ros.lab.report import write_report
 
     out_dir = args.out_dir or default_out_dir(args.results)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -19,8 +19,8 @@ from gaca_ros.cli import UsageError
 from gaca_ros.core.algorithms import ALGORITHMS
 from gaca_ros.core.topology import TOPOLOGIES
 from gaca_ros.core.world import load_worlds
-from gaca_ros.solve import (CBBA_SCORES, CENTRALIZED, SOLVERS, RunSettings, preflight,
-                            resolve_label, solve_world)
+from gaca_ros.service import (CBBA_SCORES, CENTRALIZED, SOLVERS, RunSettings, preflight,
+                              resolve_label, solve_world)
 
 _DEFAULTS = RunSettings()
 

@@ -14,7 +14,7 @@ from gaca_ros.core.world import World
 #: name -> "module:factory"; imported lazily so a robot only loads what it runs.
 _REGISTRY = {
     "gaca": "gaca_ros.core.gaca:GacaAgent",
-    "cbba": "gaca_ros.core.cbba:CbbaAgent",
+    "cbba": "gaca_ros.core.cbba.agent:CbbaAgent",
 }
 
 ALGORITHMS = tuple(_REGISTRY)

@@ -61,7 +61,7 @@ class MinsumDetours:
     insertion order), each task's least detour and the row holding it, and touches only
     the tasks whose least detour was on the cut edge. Every row is the very expression
     :func:`insertion_geometry` evaluates and ties still go to the earliest position, so the
-    scores and positions are bit-for-bit those of :func:`gaca_ros.core.cbba.minsum_scores`.
+    scores and positions are bit-for-bit those of :func:`gaca_ros.core.cbba.agent.minsum_scores`.
     """
 
     def __init__(self, start_to_task: np.ndarray, task_dist: np.ndarray,

@@ -135,7 +135,7 @@ def check_gaca_state(state: AgentState, n_agents: int, n_tasks: int) -> None:
 def check_cbba_state(state: AgentState, n_agents: int, n_tasks: int) -> None:
     """CBBA's own table check (winners are agents or unassigned, bids finite), plus
     timestamps that are round numbers."""
-    from gaca_ros.core.cbba import validate_table  # CBBA loads only where it runs
+    from gaca_ros.core.cbba.agent import validate_table  # CBBA loads only where it runs
 
     try:
         validate_table(state, n_agents)

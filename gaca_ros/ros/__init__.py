@@ -1,7 +1,9 @@
-"""ROS 2 (rclpy) transport: robot, fault robot, coordinator and oracle nodes, and the fleet.
+"""ROS 2 transport, in three layers (see docs/architecture.md).
 
-Only the ``*_node`` modules import rclpy; ``topics``, ``qos`` (names only until a profile is
-built), ``params``, ``rounds``, ``faults``, ``rejects`` and the fleet runner (``fleet``,
-``fleet_spec``, ``launch_args``, ``supervise``, ``domain``, ``netns``) stay importable
-without a ROS installation so their logic is tested everywhere.
+* :mod:`.protocol`: what nodes agree on (rounds, parameters, topics, limits, faults), pure.
+* :mod:`.nodes`: one module per executable; the only rclpy code.
+* :mod:`.runner`: process orchestration (specs, supervision, domains, network namespaces).
+
+``protocol`` and ``runner`` stay importable without a ROS installation so their logic is
+tested everywhere.
 """

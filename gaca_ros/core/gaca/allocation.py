@@ -19,7 +19,7 @@ from functools import cached_property
 
 import numpy as np
 
-from gaca_ros.core.grouping import group_tasks
+from gaca_ros.core.gaca.grouping import group_tasks
 from gaca_ros.core.world import World
 
 

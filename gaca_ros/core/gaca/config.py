@@ -55,7 +55,7 @@ class GacaConfig:
     grouping
         ``tasks``: the paper's preprocessing, task positions only. ``agents``: its edges
         are also cut where a robot start lies between their ends (the paper's future work,
-        ``core.grouping.cut_at_starts``).
+        ``core.gaca.grouping.cut_at_starts``).
     """
 
     c_split: SplitCost = "reconnect"

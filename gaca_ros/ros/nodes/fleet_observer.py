@@ -1,0 +1,293 @@
+"""The observer: what happened in a fleet run, as seen on the topics (and a bag of it).
+
+It listens to every fleet topic and keeps the run as ``gaca online`` would log it: tasks
+released (first announcement of each id), cancelled, robots killed and joined (the sim's
+control), the robots' own online events (``/fleet/events``: done, started, assigned,
+epoch, robot_lost; an epoch or a loss that several robots report is kept once, an epoch
+with ``agreed``, when the last robot's routes took effect), and each
+robot's driven path from its poses. Times are scenario times (ROS time since the sim's
+start). With ``bag_path`` it also writes every message it hears to a rosbag2 directory
+with MCAP storage (:mod:`.bag`).
+
+It writes ``events_path`` (JSON: events, paths, message counts) and exits 0 when every
+task announced is done or cancelled and nothing more is due, 3 when ``deadline`` passes
+first; ``gaca fleet`` turns that file into ``events.jsonl``, ``summary.json`` and figures.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from functools import partial
+from pathlib import Path as FsPath
+from typing import Any, Callable
+
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from gaca_ros.wire.codec import CodecError
+from gaca_ros.core.online.scenario import load_scenario
+from gaca_ros.ros.protocol import params, topics
+from gaca_ros.ros.nodes import qos
+from gaca_ros.wire import fleet as wire
+from gaca_ros.ros.protocol.fleet_params import OBSERVER
+from gaca_ros.ros.nodes.fleet_robot import goal_task_id
+from gaca_ros.ros.nodes.robot import spin_until_shutdown as spin
+from gaca_ros.ros.nodes.fleet_sim import parse_start
+
+#: Exit code when the deadline passed before every task was done.
+DEADLINE_EXIT = 3
+
+
+def fleet_topics(robots: list[int]) -> dict[str, type]:
+    """Every topic of a fleet run with these robots, and its type (what a bag records)."""
+    out: dict[str, type] = {
+        topics.CLOCK: Clock, topics.FLEET_TASKS: String, topics.FLEET_CANCEL: String,
+        topics.GOAL_POSE: PoseStamped, topics.FLEET_STATE: String,
+        topics.TASK_STATUS: String, topics.FLEET_EVENTS: String,
+        topics.SIM_CONTROL: String, topics.SIM_START: String}
+    for robot in robots:
+        out[topics.robot_topic(robot, topics.ROBOT_POSE)] = PoseStamped
+        out[topics.robot_topic(robot, topics.ROBOT_ROUTE)] = Path
+        out[topics.robot_topic(robot, topics.ROBOT_NEXT_GOAL)] = PoseStamped
+        out[topics.robot_topic(robot, topics.ROBOT_MARKERS)] = MarkerArray
+    return out
+
+
+class EventLog:
+    """The run's events from the robots' reports, each shared fact once (pure)."""
+
+    def __init__(self) -> None:
+        self.events: list[dict[str, Any]] = []
+        self._epochs: dict[tuple[int, int], dict[str, Any]] = {}
+        self._lost: dict[int, int] = {}  # robot -> index of its open loss
+        self._released: set[str] = set()
+        self._cancelled: set[str] = set()
+        self.done: dict[str, int] = {}
+
+    def released(self, task: str, position: tuple[float, float], time: float) -> None:
+        if task not in self._released:
+            self._released.add(task)
+            self.events.append({"time": time, "event": "released", "task": task,
+                                "position": list(position)})
+
+    def cancelled(self, task: str, time: float) -> None:
+        if task not in self._cancelled:
+            self._cancelled.add(task)
+            self.events.append({"time": time, "event": "cancelled", "task": task})
+
+    def sim(self, event: dict[str, Any]) -> None:
+        self.events.append(event)
+
+    def robot(self, by: int, record: dict[str, Any]) -> None:
+        """One robot's event; ``by`` reported it."""
+        self._lost.pop(by, None)  # a robot that reports anything is not lost any more
+        kind = record["event"]
+        if kind == "epoch":
+            key = (record["id"], record.get("proposer", -1))
+            first = self._epochs.get(key)
+            if first is not None:
+                first["cpu"] = first.get("cpu", 0.0) + record.get("cpu", 0.0)
+                first["agreed"] = max(first["agreed"], record["time"])
+                return
+            # 'agreed': when the last robot's new route took effect (reaction time)
+            record = {**{k: v for k, v in record.items() if k != "robot"},
+                      "agreed": record["time"]}
+            self._epochs[key] = record
+        elif kind == "robot_lost":
+            if record["robot"] in self._lost:
+                return
+            self._lost[record["robot"]] = len(self.events)
+            record = {k: v for k, v in record.items() if k != "by"}
+        elif kind == "done":
+            self.done.setdefault(record["task"], record["robot"])
+        self.events.append(record)
+
+    def settled(self) -> bool:
+        """Every announced task done or cancelled."""
+        return bool(self._released) and self._released <= set(self.done) | self._cancelled
+
+    def ordered(self) -> list[dict[str, Any]]:
+        return sorted(self.events, key=lambda e: e["time"])
+
+
+class ObserverNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("fleet_observer", **kwargs)
+        self.params = params.declare(self, OBSERVER)
+        self.scenario = load_scenario(self.params.scenario_file)
+        self.robots = [r for r, _ in self.scenario.robots] + [j.robot for j in self.scenario.joins]
+        self.log = EventLog()
+        self.start: float | None = None
+        self.paths: dict[int, list[tuple[float, float, float]]] = {}
+        self.state_messages = 0
+        self.state_bytes = 0
+        self.statuses = 0
+        self.exit_code: int | None = None
+        self._settled_at: float | None = None
+        self._last = 0.0  # scenario time of the last timer call
+        self._last_due = max([0.0, *(t.release for t in self.scenario.tasks),
+                              *(k.time for k in self.scenario.kills),
+                              *(j.time for j in self.scenario.joins)])
+        self.bag = None
+        if self.params.bag_path:
+            from gaca_ros.ros.runner.bag import BagWriter
+
+            self.bag = BagWriter(self.params.bag_path)
+        handlers: dict[str, Callable[[Any], None]] = {
+            topics.SIM_START: self._on_start, topics.FLEET_TASKS: self._on_tasks,
+            topics.FLEET_CANCEL: self._on_cancel, topics.SIM_CONTROL: self._on_control,
+            topics.FLEET_EVENTS: self._on_event, topics.FLEET_STATE: self._on_state,
+            topics.TASK_STATUS: self._on_status, topics.GOAL_POSE: self._on_goal}
+        for robot in self.robots:
+            handlers[topics.robot_topic(robot, topics.ROBOT_POSE)] = partial(self._on_pose,
+                                                                             robot)
+        for name, msg_type in fleet_topics(self.robots).items():
+            if self.bag is not None:
+                self.bag.add_topic(name, msg_type)
+            if self.bag is None and name not in handlers:
+                continue
+            profile = qos.latched() if name == topics.SIM_START else qos.tasks()
+            self.create_subscription(msg_type, name, partial(
+                self._on_raw, name, msg_type, handlers.get(name)), profile, raw=True)
+        self.create_timer(0.1, self._on_timer)
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _time(self) -> float:
+        return self._now() - (self.start if self.start is not None else self._now())
+
+    def _on_raw(self, name: str, msg_type: type, handler: Callable[[Any], None] | None,
+                raw: bytes) -> None:
+        if self.bag is not None:
+            self.bag.write(name, raw, self.get_clock().now().nanoseconds)
+        if handler is not None:
+            handler(deserialize_message(raw, msg_type))
+
+    # ----------------------------------------------------------------- topics
+
+    def _on_start(self, msg: String) -> None:
+        start = parse_start(msg.data)
+        if start is not None and self.start is None:
+            self.start = start
+
+    def _on_tasks(self, msg: String) -> None:
+        try:
+            tasks = wire.decode_tasks(msg.data, now=self._time())
+        except CodecError:
+            return
+        for task in tasks:
+            self.log.released(task.id, task.position, self._time())
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        if msg.header.frame_id in ("", topics.FRAME_ID):  # what the robots accept
+            self.log.released(goal_task_id(msg), (msg.pose.position.x, msg.pose.position.y),
+                              self._time())
+
+    def _on_cancel(self, msg: String) -> None:
+        try:
+            ids = wire.decode_cancel(msg.data)
+        except CodecError:
+            return
+        for task in ids:
+            self.log.cancelled(task, self._time())
+
+    def _on_control(self, msg: String) -> None:
+        try:
+            data = json.loads(msg.data)
+        except ValueError:
+            return
+        if not isinstance(data, dict):
+            return
+        if "kill" in data:
+            self.log.sim({"time": self._time(), "event": "killed", "robot": data["kill"]})
+        elif isinstance(data.get("join"), dict):
+            self.log.sim({"time": self._time(), "event": "robot_joined",
+                          "robot": data["join"].get("id"),
+                          "position": data["join"].get("start")})
+
+    def _on_event(self, msg: String) -> None:
+        try:
+            by, record = wire.decode_event(msg.data)
+        except CodecError:
+            return
+        if self.start is not None:
+            record["time"] = record["time"] - self.start
+        self.log.robot(by, record)
+
+    def _on_state(self, msg: String) -> None:
+        self.state_messages += 1
+        self.state_bytes += len(msg.data)
+
+    def _on_status(self, msg: String) -> None:
+        self.statuses += 1
+
+    def _on_pose(self, robot: int, msg: PoseStamped) -> None:
+        if self.start is None:
+            return
+        point = (msg.pose.position.x, msg.pose.position.y)
+        path = self.paths.setdefault(robot, [])
+        if not path or path[-1][1:] != point:
+            path.append((self._time(), *point))
+
+    # ------------------------------------------------------------------- end
+
+    def _on_timer(self) -> None:
+        if self.start is None or self.exit_code is not None:
+            return
+        now = self._last = self._time()
+        if self.log.settled() and now > self._last_due:
+            if self._settled_at is None:
+                self._settled_at = now
+            if now - self._settled_at >= self.params.settle:
+                self.finish(0)
+        else:
+            self._settled_at = None
+            if self.params.deadline > 0 and now > self.params.deadline:
+                self.get_logger().warning(f"deadline {self.params.deadline} s passed with "
+                                          "tasks not done")
+                self.finish(DEADLINE_EXIT)
+
+    def finish(self, code: int) -> None:
+        """Write what was observed, close the bag, and stop spinning with ``code``."""
+        self.exit_code = code
+        out = {"scenario": self.scenario.name, "start": self.start, "end": self._last,
+               "events": self.log.ordered(),
+               "paths": {str(r): p for r, p in sorted(self.paths.items())},
+               "distance": {str(r): path_length(p) for r, p in sorted(self.paths.items())},
+               "messages": self.state_messages, "bytes": self.state_bytes,
+               "statuses": self.statuses, "exit": code}
+        FsPath(self.params.events_path).write_text(json.dumps(out), encoding="utf-8")
+        if self.bag is not None:
+            self.bag.close()
+        rclpy.try_shutdown()
+
+
+def path_length(path: list[tuple[float, float, float]]) -> float:
+    """Length of a sampled path of (t, x, y)."""
+    return sum(math.dist(a[1:], b[1:]) for a, b in zip(path, path[1:]))
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = ObserverNode()
+    try:
+        spin([node])
+    finally:
+        if node.exit_code is None:  # stopped from outside: keep what was seen
+            node.finish(130)
+    sys.exit(node.exit_code)
+
+
+if __name__ == "__main__":
+    main()

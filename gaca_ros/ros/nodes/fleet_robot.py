@@ -1,0 +1,361 @@
+"""The robot in fleet mode: a thin adapter around one :class:`OnlineRobot`.
+
+``ros2 run gaca_ros robot --ros-args -r __ns:=/robot_3 -p robot_id:=3 -p mode:=fleet``.
+Following Nav2's multi-robot convention the robot lives in its namespace and uses relative
+names for its own topics (``pose`` in; ``gaca/route``, ``gaca/next_goal``, ``gaca/markers``
+out, frame ``map``) and the absolute fleet-wide topics of :mod:`gaca_ros.ros.protocol.topics` for
+what the fleet shares (tasks, cancels, RViz goals, states, task statuses, events). Time is
+the node's ROS clock, so ``use_sim_time`` runs the whole fleet on ``/clock``.
+
+Until its first pose the robot says so (throttled) and sends nothing, so nobody counts it
+in a roster and it bids for nothing. Every rule (epochs, rosters, who keeps which task,
+when a task is done) lives in :class:`~gaca_ros.core.online.OnlineRobot`; this node turns
+messages into its inputs, paces its rounds (:class:`~.gate.RoundGate`) and publishes what
+it answers. A bad message is logged (throttled), counted and dropped.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter, deque
+from functools import lru_cache
+from typing import Any, Sequence
+
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
+
+from gaca_ros.wire.codec import CodecError
+from gaca_ros.core.online.robot import OnlineRobot, OnlineSettings, RobotState
+from gaca_ros.core.online.scenario import Task
+from gaca_ros.ros.protocol import params, topics
+from gaca_ros.ros.nodes import qos
+from gaca_ros.wire import fleet as wire
+from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT
+from gaca_ros.ros.protocol.gate import RoundGate
+from gaca_ros.ros.nodes.poses import pose_reader, pose_stamped, route_markers, route_path
+
+#: Fleet size the state topic's history is sized for (``qos.state``: four states per
+#: robot, 64 here). Each slot keeps the largest state it ever held, and states carry the
+#: fleet's whole task knowledge, so a deeper history is memory a long shift pays for.
+STATE_FLEET = 16
+#: Seconds between two log lines about the same kind of trouble.
+LOG_THROTTLE = 5.0
+#: Own state texts remembered to recognise their echo on the shared topic.
+ECHO_MEMORY = 16
+#: Seconds of ROS time between two publications of an unchanged route (its first pose,
+#: the robot's, moves).
+PATH_PERIOD = 1.0
+#: Event kind -> task status it announces.
+_STATUS_OF = {"assigned": "assigned", "started": "active", "done": "done"}
+
+
+@lru_cache(maxsize=16)
+def _decode_state(text: str, max_bytes: int) -> RobotState:
+    """Decoded states are immutable: robots sharing a process decode each one once (a
+    state is delivered to them one after the other, so a short memory does; each entry
+    holds the whole task knowledge, measured 107 kB at 400 tasks, so a long one does not:
+    256 entries grew a robot process from 89 to 121 MB over a 30-minute shift)."""
+    return wire.decode_state(text, max_bytes=max_bytes)
+
+
+def goal_task_id(msg: PoseStamped) -> str:
+    """The id of the task an RViz goal pose becomes: the same on every robot that hears
+    it (stamp and position), so the fleet learns one task, not one per robot."""
+    stamp = msg.header.stamp
+    return (f"goal-{stamp.sec}.{stamp.nanosec:09d}@{msg.pose.position.x:.3f},"
+            f"{msg.pose.position.y:.3f}")
+
+
+class FleetRobotNode(Node):
+    """One fleet robot (see the module docstring). ``robot_id`` overrides the parameter and
+    puts the node in namespace ``/robot_<id>`` (several robots per process)."""
+
+    def __init__(self, robot_id: int | None = None, **kwargs: Any) -> None:
+        if robot_id is not None:
+            kwargs["parameter_overrides"] = [*kwargs.get("parameter_overrides", ()),
+                                             Parameter("robot_id", value=robot_id)]
+            kwargs.setdefault("namespace", topics.robot_namespace(robot_id))
+        super().__init__("gaca_robot", **kwargs)
+        self.params = params.declare(self, FLEET_ROBOT)
+        p = self.params
+        self.robot_id: int = p.robot_id
+        self.settings = OnlineSettings(round_time=p.round_time, dropout=p.dropout_timeout,
+                                       heartbeat=p.heartbeat,
+                                       discovery_rounds=p.discovery_rounds,
+                                       tolerance=p.goal_tolerance, reallocate=p.reallocate)
+        pose_type, self._read_pose = pose_reader(p.pose_type)
+        self.robot: OnlineRobot | None = None  # created at the first pose
+        self.gate = RoundGate(p.round_timeout)
+        self._pending: list[tuple[str, Any]] = []  # inputs heard before the first pose
+        self._announced: set[str] = set()  # tasks this robot said are pending
+        self._due = 0.0
+        self._published_at = -math.inf
+        self._sent_in: tuple[int, int] | None = None  # epoch of the last state sent
+        self._echoes: deque[str] = deque(maxlen=ECHO_MEMORY)
+        self._route_shown: tuple[str, ...] | None = None
+        self._shown_at = -math.inf
+        self._goal_shown: tuple[float, float] | None | bool = False
+        self.dropped: Counter[str] = Counter()
+        self.sent = 0
+
+        self.create_subscription(pose_type, p.pose_topic, self._on_pose, qos.sensor_reader())
+        self.create_subscription(String, topics.FLEET_TASKS, self._on_tasks, qos.tasks())
+        self.create_subscription(String, topics.FLEET_CANCEL, self._on_cancel, qos.tasks())
+        self.create_subscription(PoseStamped, topics.GOAL_POSE, self._on_goal, qos.tasks())
+        self.create_subscription(String, topics.FLEET_STATE, self._on_state,
+                                 qos.state(fleet_size=STATE_FLEET))
+        self._state_pub = self.create_publisher(String, topics.FLEET_STATE,
+                                                qos.state(fleet_size=STATE_FLEET))
+        self._status_pub = self.create_publisher(String, topics.TASK_STATUS, qos.task_status())
+        self._event_pub = self.create_publisher(String, topics.FLEET_EVENTS, qos.fleet_events())
+        self._route_pub = self.create_publisher(Path, topics.ROBOT_ROUTE, qos.latched())
+        self._goal_pub = self.create_publisher(PoseStamped, topics.ROBOT_NEXT_GOAL,
+                                               qos.latched())
+        self._marker_pub = self.create_publisher(MarkerArray, topics.ROBOT_MARKERS,
+                                                 qos.latched())
+        self.create_timer(min(p.round_time, p.heartbeat) / 2, self._on_timer)
+
+    # ------------------------------------------------------------------ inputs
+
+    def _now(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _on_pose(self, msg: Any) -> None:
+        point = self._read_pose(msg)
+        now = self._now()
+        if self.robot is None:
+            self.robot = OnlineRobot(self.robot_id, point, algorithm=self.params.algorithm,
+                                     settings=self.settings)
+            self.get_logger().info(f"robot {self.robot_id}: first pose ({point[0]:.2f}, "
+                                   f"{point[1]:.2f}); joining the fleet")
+            for kind, item in self._pending:
+                self._apply(kind, item, now)
+            self._pending.clear()
+        before = len(self.robot.route())
+        self.robot.pose(point, now)
+        if len(self.robot.route()) != before:  # a task done: told at once, between rounds
+            self._publish(self.robot.announce(now))
+        self._after(now)
+
+    def _on_tasks(self, msg: String) -> None:
+        try:
+            tasks = wire.decode_tasks(msg.data, now=self._now(),
+                                      max_bytes=self.params.max_message_bytes)
+        except CodecError as exc:
+            self._reject("task", exc)
+            return
+        self._input("tasks", tasks)
+
+    def _on_cancel(self, msg: String) -> None:
+        try:
+            ids = wire.decode_cancel(msg.data, max_bytes=self.params.max_message_bytes)
+        except CodecError as exc:
+            self._reject("cancel", exc)
+            return
+        self._input("cancel", ids)
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        point = (msg.pose.position.x, msg.pose.position.y)
+        if msg.header.frame_id not in ("", topics.FRAME_ID):
+            self.dropped["frame"] += 1
+            self.get_logger().warning(f"goal pose in frame {msg.header.frame_id!r} ignored: "
+                                      f"tasks are in {topics.FRAME_ID!r}",
+                                      throttle_duration_sec=LOG_THROTTLE)
+            return
+        self._input("tasks", [Task(goal_task_id(msg), point, self._now())])
+
+    def _input(self, kind: str, item: Any) -> None:
+        if self.robot is None:
+            self._pending.append((kind, item))
+            return
+        now = self._now()
+        self._apply(kind, item, now)
+        self._after(now)
+
+    def _apply(self, kind: str, item: Any, now: float) -> None:
+        assert self.robot is not None
+        if kind == "tasks":
+            for task in item:
+                self.robot.task_released(task, now)
+                if task.id not in self._announced:
+                    self._announced.add(task.id)
+                    self._status(task.id, "pending", None, None, now)
+        else:
+            for task_id in item:
+                self.robot.task_cancelled(task_id, now)
+                self._status(task_id, "cancelled", None, None, now)
+
+    def _on_state(self, msg: String) -> None:
+        if msg.data in self._echoes:
+            return
+        try:
+            state = _decode_state(msg.data, self.params.max_message_bytes)
+        except CodecError as exc:
+            self._reject("state", exc)
+            return
+        if state.sender == self.robot_id:
+            self.dropped["spoofed"] += 1
+            return
+        if self.robot is None:
+            return  # not in the fleet yet: the first states after the first pose will do
+        self.gate.offer(state, self._now())
+        self._step(self._now())  # a round may be complete: go on without a timer wait
+
+    def _on_timer(self) -> None:
+        if self.robot is None:
+            self.get_logger().info(f"robot {self.robot_id}: no pose yet on "
+                                   f"{self.resolve_topic_name(self.params.pose_topic)}; "
+                                   "not bidding", throttle_duration_sec=LOG_THROTTLE)
+            return
+        self._step(self._now())
+
+    # ------------------------------------------------------------------ rounds
+
+    def _step(self, now: float) -> None:
+        """Tick when the round allows it: inside allocation when the round is complete;
+        right after allocation started or an epoch was adopted (its start report goes out
+        at once, not a timer period later); otherwise when the robot's wake-up is due."""
+        robot = self.robot
+        assert robot is not None
+        if self.gate.allocating(robot):
+            if not self.gate.complete(robot, now):
+                if now - self._published_at >= self.settings.heartbeat:
+                    self._publish(robot.announce(now))  # waiting, but alive: say so
+                return
+            self._receive(self.gate.take(robot), now)
+            self._tick(now)
+        else:
+            states = self.gate.take(robot)
+            if states:
+                self._receive(states, now)
+            adopted = robot.phase == "gather" and robot.spec is not None \
+                and robot.spec.key != self._sent_in
+            if robot.phase == "alloc" or adopted or now >= self._due:
+                self._tick(now)
+        self._after(now)
+
+    def _receive(self, states: Sequence[RobotState], now: float) -> None:
+        assert self.robot is not None
+        try:
+            self.robot.receive(states, now)
+        except Exception as exc:  # noqa: BLE001 - a state the allocator refuses
+            self.dropped["refused"] += 1
+            self.get_logger().error(f"robot {self.robot_id}: states refused: {exc!r}",
+                                    throttle_duration_sec=LOG_THROTTLE)
+
+    def _tick(self, now: float) -> None:
+        assert self.robot is not None
+        state = self.robot.tick(now)
+        self._sent_in = self.robot.spec.key if self.robot.spec is not None else None
+        if self._publish(state):
+            self.gate.sent(state, now)
+
+    def _publish(self, state: RobotState) -> bool:
+        try:
+            text = wire.encode_state(state)
+        except CodecError as exc:
+            self.get_logger().error(f"robot {self.robot_id}: own state refused by its "
+                                    f"schema: {exc}", throttle_duration_sec=LOG_THROTTLE)
+            return False
+        self._state_pub.publish(String(data=text))
+        self._echoes.append(text)
+        self._published_at = state.time
+        self.sent += 1
+        return True
+
+    def _after(self, now: float) -> None:
+        """Publish what changed: events (and the statuses they imply), route, goal."""
+        robot = self.robot
+        assert robot is not None
+        for event in robot.drain_events():
+            self._event_pub.publish(String(data=wire.encode_event(self.robot_id, event)))
+            status = _STATUS_OF.get(event["event"])
+            if status is not None:
+                self._status(event["task"], status, event["robot"], event.get("epoch"), now)
+            elif event["event"] == "silent":
+                self.get_logger().warning(
+                    f"robot {self.robot_id}: silent for {event['seconds']:.1f} s of ROS time, "
+                    "past the dropout timeout (stopped or hung): its tasks are someone else's "
+                    "now; rejoining the fleet")
+            elif event["event"] == "robot_lost":
+                self.get_logger().warning(f"robot {self.robot_id}: robot {event['robot']} "
+                                          "lost; its tasks go back to the fleet")
+        self._due = robot.next_wakeup(now)
+        self._show(now)
+
+    def _show(self, now: float) -> None:
+        robot = self.robot
+        assert robot is not None
+        route = tuple(robot.route())
+        stamp = self.get_clock().now().to_msg()
+        if route != self._route_shown or now - self._shown_at >= PATH_PERIOD:
+            # on every change, and now and then for the moving start point; not on every
+            # pose, which would be a message storm between the robot and its driver
+            self._route_shown, self._shown_at = route, now
+            points = [robot.position, *(robot.task(t).position for t in route)]
+            self._route_pub.publish(route_path(points, stamp))
+            self._marker_pub.publish(route_markers(self.robot_id, points, stamp))
+        goal = robot.goal()
+        if goal != self._goal_shown and goal is not None:
+            self._goal_pub.publish(pose_stamped(goal, stamp))
+        self._goal_shown = goal
+
+    def _status(self, task_id: str, status: str, robot: int | None, epoch: int | None,
+                now: float) -> None:
+        self._status_pub.publish(String(data=wire.encode_status(wire.TaskStatus(
+            task_id, status, robot, epoch, max(0.0, now), self.robot_id))))
+
+    def _reject(self, kind: str, exc: CodecError) -> None:
+        self.dropped[exc.reason] += 1
+        self.get_logger().warning(f"dropped a {kind} message ({exc})",
+                                  throttle_duration_sec=LOG_THROTTLE)
+
+
+def requested_mode(**node_kwargs: Any) -> tuple[str, list[int]]:
+    """The ``mode`` and ``robot_ids`` parameters of this process, read by a probe node that
+    owns no DDS endpoint (so ``robot`` can pick its kind of node before making any).
+
+    Not even a ``/clock`` reader: with ``use_sim_time`` the probe would subscribe to it,
+    and a reader destroyed and created again in the same participant can stay deaf (seen
+    here: a robot that never heard its clock or its pose in a run of 13 processes)."""
+    overrides = [*node_kwargs.pop("parameter_overrides", ()),
+                 Parameter("start_type_description_service", value=False),
+                 Parameter("use_sim_time", value=False)]
+    probe = Node("robot_mode_probe", **node_kwargs, parameter_overrides=overrides,
+                 start_parameter_services=False, enable_rosout=False,
+                 automatically_declare_parameters_from_overrides=True)
+    try:
+        mode = probe.get_parameter_or("mode", Parameter("mode", value="")).value
+        ids = probe.get_parameter_or("robot_ids", Parameter("robot_ids", value=[])).value
+        return str(mode), [int(i) for i in ids]
+    finally:
+        probe.destroy_node()
+
+
+def make_fleet_robots(ids: Sequence[int], **node_kwargs: Any) -> list[FleetRobotNode]:
+    """The fleet robots of this process: one per id, else one for ``robot_id``."""
+    if not ids:
+        return [FleetRobotNode(**node_kwargs)]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"robot_ids {list(ids)} repeats an id")
+    return [FleetRobotNode(robot_id, **node_kwargs) for robot_id in ids]
+
+
+def main(args: list[str] | None = None, robot_ids: Sequence[int] | None = None) -> None:
+    """Entry point; ``robot`` with ``mode:=fleet`` lands here after ``rclpy.init``, with the
+    ids its probe read."""
+    if not rclpy.ok():
+        rclpy.init(args=args)
+    from gaca_ros.ros.nodes.robot import spin_until_shutdown
+
+    spin_until_shutdown(make_fleet_robots(requested_mode()[1] if robot_ids is None
+                                          else robot_ids))
+
+
+if __name__ == "__main__":
+    main()

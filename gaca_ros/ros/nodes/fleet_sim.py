@@ -1,0 +1,262 @@
+"""``fleet_sim``: the simulated fleet that stands in for Nav2 and the robots' bodies.
+
+Point robots drive at the scenario's speed along the routes their fleet robots publish
+(``/robot_<id>/gaca/route``), their poses go out on ``/robot_<id>/pose`` at ``pose_rate``
+(and at once on every arrival at a route point), and ``/clock`` advances by
+``time_scale`` simulated seconds per wall second, so every other node runs on
+``use_sim_time``. A robot whose state has not been heard for ``stall_timeout`` holds still.
+
+With ``run_dir`` set the sim also owns the robot processes: it starts them (``robot`` with
+``mode:=fleet``; ``robots_per_process`` initial robots share one, a robot the scenario kills
+or lets join has its own), writes ``robots.json`` (label -> pid) for tools that want to
+signal one, SIGKILLs a robot's process when told to (``/fleet/sim/control``, played by
+the feeder) and stops them all when it stops. A joining robot's process is started with the
+others and gets its first pose at the join time: until then it is a robot that is on but
+not localised, which sends nothing and bids for nothing.
+
+The scenario starts once every initial robot has been heard on the state topic: the sim
+then latches its start time on ``/fleet/sim/start``, which the feeder and the observer
+count scenario time from.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+from functools import partial
+from pathlib import Path as FsPath
+from typing import Any
+
+import rclpy
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.subscription import Subscription
+from rosgraph_msgs.msg import Clock as ClockMsg
+from std_msgs.msg import String
+
+from gaca_ros.wire.codec import CodecError
+from gaca_ros.core.online.scenario import Scenario, load_scenario
+from gaca_ros.ros.protocol import params, topics
+from gaca_ros.ros.nodes import qos
+from gaca_ros.ros.protocol.fleet_params import FLEET_SIM
+from gaca_ros.ros.protocol.motion import Body
+from gaca_ros.ros.nodes.poses import pose_stamped
+from gaca_ros.ros.nodes.fleet_robot import STATE_FLEET
+from gaca_ros.ros.nodes.robot import spin_until_shutdown as spin
+from gaca_ros.wire.fleet import decode_state
+
+
+def robot_groups(scenario: Scenario, per_process: int) -> list[list[int]]:
+    """Robot ids per process: initial robots in groups of ``per_process`` (those the
+    scenario kills alone, so a kill takes no other robot along), each joining robot alone."""
+    if per_process < 1:
+        raise ValueError("robots_per_process must be at least 1")
+    killed = {k.robot for k in scenario.kills}
+    healthy = [r for r, _ in scenario.robots if r not in killed]
+    groups = [healthy[k:k + per_process] for k in range(0, len(healthy), per_process)]
+    groups += [[r] for r, _ in scenario.robots if r in killed]
+    groups += [[j.robot] for j in scenario.joins]
+    return sorted(groups)
+
+
+def start_message(start: float) -> str:
+    return json.dumps({"kind": "sim_start", "time": start})
+
+
+def parse_start(text: str) -> float | None:
+    """The sim's start time from a ``/fleet/sim/start`` message (None if not one)."""
+    try:
+        data = json.loads(text)
+        return float(data["time"]) if data.get("kind") == "sim_start" else None
+    except (ValueError, TypeError, KeyError, AttributeError):
+        return None
+
+
+class FleetSimNode(Node):
+    """The simulated fleet (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("fleet_sim", **kwargs)
+        self.params = params.declare(self, FLEET_SIM)
+        p = self.params
+        if p.time_scale <= 0 or p.clock_rate <= 0 or p.pose_rate <= 0:
+            raise ValueError("time_scale, clock_rate and pose_rate must be positive")
+        self.scenario = load_scenario(p.scenario_file)
+        self.now = 0.0
+        self.start: float | None = None
+        self.bodies: dict[int, Body] = {}
+        self.heard: dict[int, float] = {}
+        self._wall_heard: dict[int, float] = {}
+        self._all_heard_at: float | None = None
+        self._next_pose = 0.0
+        self._joins = {j.robot: j for j in self.scenario.joins}
+        self._joined: set[int] = set()
+        self._created = time.monotonic()
+        self._pose_pubs: dict[int, Publisher] = {}
+        self._route_subs: list[Subscription] = []
+        self.processes: dict[str, Any] = {}
+        self._process_of: dict[int, str] = {}
+        self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.sensor())
+        self._start_pub = self.create_publisher(String, topics.SIM_START, qos.latched())
+        for robot, _ in self.scenario.robots:
+            self._wire_robot(robot)
+        for robot in self._joins:
+            self._wire_robot(robot)
+        for robot, start in self.scenario.robots:
+            self.bodies[robot] = Body(robot, start, self.scenario.speed)
+        self.create_subscription(String, topics.FLEET_STATE, self._on_state,
+                                 qos.state(fleet_size=STATE_FLEET))
+        self.create_subscription(String, topics.SIM_CONTROL, self._on_control, qos.tasks())
+        if p.run_dir:
+            self._start_robots(FsPath(p.run_dir))
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(1.0 / p.clock_rate, self._on_tick, clock=self._wall)
+
+    # ----------------------------------------------------------------- wiring
+
+    def _wire_robot(self, robot: int) -> None:
+        self._pose_pubs[robot] = self.create_publisher(
+            PoseStamped, topics.robot_topic(robot, topics.ROBOT_POSE), qos.sensor())
+        self._route_subs.append(self.create_subscription(
+            Path, topics.robot_topic(robot, topics.ROBOT_ROUTE),
+            partial(self._on_route, robot), qos.latched()))
+
+    def _start_robots(self, run_dir: FsPath) -> None:
+        from gaca_ros.ros.runner.fleet_mode import robot_spec
+        from gaca_ros.ros.runner.netns import Isolation
+        from gaca_ros.ros.runner.supervise import start_node
+
+        run_dir.mkdir(parents=True, exist_ok=True)
+        extra = json.loads(self.params.robot_parameters or "{}")
+        for ids in robot_groups(self.scenario, self.params.robots_per_process):
+            spec = robot_spec(ids, extra)
+            self.processes[spec.label] = start_node(spec, run_dir=run_dir, env=os.environ,
+                                                    isolation_=Isolation("inherited"))
+            for robot in ids:
+                self._process_of[robot] = spec.label
+        (run_dir / "robots.json").write_text(json.dumps(
+            {label: proc.popen.pid for label, proc in self.processes.items()}), "utf-8")
+
+    def stop_robots(self) -> None:
+        from gaca_ros.ros.runner.supervise import stop_processes
+
+        stop_processes(list(self.processes.values()))
+
+    # -------------------------------------------------------------- callbacks
+
+    def _on_state(self, msg: String) -> None:
+        try:
+            state = decode_state(msg.data)
+        except CodecError:
+            return  # the robots count and log bad states; the sim only needs who is alive
+        self.heard[state.sender] = self.now
+        self._wall_heard.setdefault(state.sender, time.monotonic())
+
+    def _on_route(self, robot: int, msg: Path) -> None:
+        body = self.bodies.get(robot)
+        if body is None:
+            return
+        heading = body.waypoints[:1]
+        body.follow([(p.pose.position.x, p.pose.position.y) for p in msg.poses[1:]])
+        if body.waypoints[:1] != heading:
+            self._publish_pose(body)  # where it turns, so observed paths are exact
+
+    def _on_control(self, msg: String) -> None:
+        try:
+            data = json.loads(msg.data)
+        except ValueError:
+            self.get_logger().warning("control message is not JSON; ignored")
+            return
+        if not isinstance(data, dict):
+            return
+        if "kill" in data:
+            self.kill(int(data["kill"]))
+        elif "join" in data and isinstance(data["join"], dict):
+            self.join(int(data["join"].get("id", -1)))
+
+    def kill(self, robot: int) -> None:
+        """The robot stops for good: its body and pose go, its process is SIGKILLed."""
+        if self.bodies.pop(robot, None) is None:
+            return  # already gone (a restarted feeder replays past events)
+        label = self._process_of.get(robot)
+        proc = self.processes.get(label) if label else None
+        if proc is not None and proc.popen.poll() is None:
+            os.kill(proc.popen.pid, signal.SIGKILL)
+        self.get_logger().info(f"robot {robot} killed at t={self._scenario_time():.2f}")
+
+    def join(self, robot: int) -> None:
+        """The joining robot's body appears at its start and its first pose goes out."""
+        join = self._joins.get(robot)
+        if join is None or robot in self.bodies or robot in self._joined:
+            return
+        self._joined.add(robot)
+        body = self.bodies[robot] = Body(robot, join.start, self.scenario.speed)
+        self._publish_pose(body)
+        self.get_logger().info(f"robot {robot} joined at t={self._scenario_time():.2f}")
+
+    def _on_tick(self) -> None:
+        dt = self.params.time_scale / self.params.clock_rate
+        self.now += dt
+        self._clock_pub.publish(ClockMsg(clock=_stamp(self.now)))
+        self._maybe_start()
+        for body in self.bodies.values():
+            if self.now - self.heard.get(body.robot, self.now) > self.params.stall_timeout:
+                continue  # its computer hangs: the robot holds still
+            for point in body.advance(dt):
+                self._publish_pose(body, point)
+        if self.now >= self._next_pose:
+            self._next_pose = self.now + 1.0 / self.params.pose_rate
+            for body in self.bodies.values():
+                self._publish_pose(body)
+
+    def _maybe_start(self) -> None:
+        if self.start is not None:
+            return
+        initial = {r for r, _ in self.scenario.robots}
+        wall = time.monotonic()
+        if initial <= set(self._wall_heard):
+            if self._all_heard_at is None:
+                self._all_heard_at = wall
+            ready = wall - self._all_heard_at >= self.params.start_margin
+        else:
+            ready = wall - self._created > self.params.wait_timeout
+            if ready:
+                self.get_logger().warning(f"robots {sorted(initial - set(self._wall_heard))} "
+                                          "never heard; starting without them")
+        if ready:
+            self.start = self.now
+            self._start_pub.publish(String(data=start_message(self.start)))
+            self.get_logger().info(f"scenario {self.scenario.name!r} starts at ROS time "
+                                   f"{self.start:.3f}")
+
+    def _scenario_time(self) -> float:
+        return self.now - (self.start if self.start is not None else self.now)
+
+    def _publish_pose(self, body: Body, point: tuple[float, float] | None = None) -> None:
+        """The body's pose, or ``point`` it passed through during this step (an arrival)."""
+        where = body.position if point is None else point
+        self._pose_pubs[body.robot].publish(pose_stamped(where, _stamp(self.now)))
+
+
+def _stamp(seconds: float) -> Time:
+    nanos = int(round(seconds * 1e9))
+    return Time(sec=nanos // 1_000_000_000, nanosec=nanos % 1_000_000_000)
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = FleetSimNode()
+    try:
+        spin([node])
+    finally:
+        node.stop_robots()
+
+
+if __name__ == "__main__":
+    main()

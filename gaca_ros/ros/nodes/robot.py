@@ -1,0 +1,589 @@
+"""The ``robot`` node: one robot of the fleet, a thin adapter around one allocator.
+
+On every world message the robot builds its allocator with ``make_allocator`` (used
+unchanged) and a :class:`~gaca_ros.ros.protocol.rounds.RoundSync`, which owns the round protocol
+and the termination handshake. This node only turns messages into core types and back, runs
+the timer and applies QoS; every rule lives in pure, tested modules. When the robot stops it
+publishes its result (``result.v1``) and its route as ``nav_msgs/Path`` on
+``robot_<id>/route``, then waits for the next world.
+
+``robot_ids`` runs several robots in one process on one executor (large fleets on one
+machine); each is its own node ``robot_<id>`` with its own subscriptions. A robot started
+alone is ``robot_<robot_id>`` too, so logs and the graph tell every robot apart.
+
+Bounded work. A world above the robot's limits (:mod:`gaca_ros.ros.protocol.limits`) is refused at
+once with the reason in its result. Everything the allocator does (building it,
+``local_step``, ``incoming_states``) runs on a worker thread of its own, one job at a time
+in arrival order, so the executor thread keeps taking worlds and states while a round is
+computed; the worker publishes what each step returns.
+
+Every received message is either used or dropped and counted by reason: the codec's, the
+synchroniser's, ``unauthenticated`` (see below), ``semantics`` for a state that passes the
+schema but not :func:`~gaca_ros.core.state_checks.check_state` (an owner, order or group id
+outside the world would make the allocator index out of range), and ``spoofed`` for a state
+claiming this robot's own id. Drops are logged, throttled (:mod:`gaca_ros.ros.protocol.rejects`),
+except states of another world, which are routine. This robot's own publications, echoed
+by the shared topic, are recognised by their text and skipped before decoding.
+
+Signing (``keystore`` parameter or ``$GACA_KEYSTORE``, see ``docs/trust.md``): with a
+keystore every text this robot publishes is sealed as ``robot/<id>`` (its states with a MAC
+per robot of the world, its results signed), and it takes states only sealed by the robot
+they name and worlds only signed by the coordinator (:class:`~gaca_ros.wire.trust.Trust`);
+anything else is ``unauthenticated``.
+
+Fault injection is not part of this robot: test and experiment fleets start
+``fault_robot`` (:mod:`gaca_ros.ros.nodes.fault_robot`), a subclass that runs the traffic
+through :mod:`gaca_ros.ros.protocol.faults`; this robot refuses a world that asks for simulated
+loss (see ``docs/ros_reliability.md``).
+
+Robots spin on rclpy's events executor where available: every robot takes every other
+robot's state each round, and measured here it costs a sixth of the CPU per message of
+the default executor, which on a loaded machine is most of a round's latency.
+
+About 570 lines, on purpose in one module: receiving (echoes, signatures, early states,
+semantic checks), the allocation worker thread and publishing share one world run's state
+and locking; the rules themselves live in ``rounds``, ``trust``, ``core.state_checks`` and
+``limits``, each tested without ROS.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections import Counter, deque
+from contextlib import suppress
+from dataclasses import dataclass, field
+from functools import lru_cache
+from typing import Callable, Sequence
+
+import rclpy
+from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import Path
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+
+from gaca_ros.wire import codec
+from gaca_ros.wire.codec import CodecError, Counters, ResultMessage, StateMessage, WorldMessage
+from gaca_ros.core.state_checks import StateError, check_state
+from gaca_ros.ros.protocol import params, topics
+from gaca_ros.ros.nodes import qos
+from gaca_ros.ros.protocol.limits import WorkLimits
+from gaca_ros.ros.protocol.rejects import log_rejected
+from gaca_ros.ros.protocol.rounds import Outcome, RoundSync, RoundTiming, start_world
+from gaca_ros.service import ORACLE_LABEL
+from gaca_ros.wire.trust import Trust, TrustError, robot_identity
+
+#: World ids remembered as done, so a re-delivered world is not run twice.
+DONE_MEMORY = 256
+#: Own publications remembered to recognise their echo: a round's state, its previous
+#: round's and their resends, plus the final state, with room for a slow delivery (an
+#: echo that arrives after its text was forgotten is counted as ``spoofed``).
+ECHO_MEMORY = 32
+#: Drop reason of a state the schema accepts but the world's semantics do not.
+SEMANTICS = "semantics"
+#: Drop reason of a state claiming this robot's own id that is not its echo.
+SPOOFED = "spoofed"
+#: Texts longer than this are decoded without the shared cache, which holds its keys: 512
+#: cached messages near the byte limit would pin gigabytes.
+LARGE_TEXT = 256 * 1024
+#: Name of the short-lived node that reads ``robot_id``/``robot_ids`` before the robots
+#: exist (it shows in the graph for a moment at start-up).
+PROBE_NODE = "robot_parameter_probe"
+#: Seconds ``destroy_node`` waits for a worker inside a long step before it goes on.
+WORKER_JOIN = 2.0
+#: States of a world this robot has not started yet (per robot of the world): kept and
+#: taken when it starts, as DDS would not deliver them again.
+EARLY_PER_ROBOT = 4
+
+
+def _decode_checked(text: str, world_id: str, algorithm: str, n_agents: int, n_tasks: int,
+                    max_bytes: int) -> tuple[StateMessage, StateError | None]:
+    """A received state, decoded, with what is wrong with it in this world (if anything):
+    the receiver judges the sender before the content."""
+    msg = codec.decode_state(text, world_id=world_id, algorithm=algorithm, n_agents=n_agents,
+                             n_tasks=n_tasks, max_bytes=max_bytes)
+    try:
+        check_state(msg.state, n_agents, n_tasks)
+    except StateError as exc:
+        return msg, exc
+    return msg, None
+
+
+#: Decoded states are immutable, so robots sharing a process decode each message once.
+_decode_cached = lru_cache(maxsize=512)(_decode_checked)
+
+
+@lru_cache(maxsize=4)
+def _decode_world(text: str, max_bytes: int) -> WorldMessage:
+    """One :class:`World` per world message and process: robots sharing a process then
+    share their allocators' per-world memo (GACA's candidate tables and commits, see
+    ``core.gaca.engine``) as the simulator's agents do, instead of each computing them."""
+    return codec.decode_world(text, max_bytes=max_bytes)
+
+
+def _decode_state(text: str, *args) -> tuple[StateMessage, StateError | None]:
+    decode = _decode_checked if len(text) > LARGE_TEXT else _decode_cached
+    return decode(text, *args)
+
+
+class _Spoofed(ValueError):
+    reason = SPOOFED
+
+    def __str__(self) -> str:
+        return f"{SPOOFED}: {super().__str__()}"
+
+
+@dataclass
+class WorldRun:
+    """One world this robot plays, and what its traffic did (reset per world)."""
+
+    world: WorldMessage
+    started: float
+    sync: RoundSync | None = None
+    waiting_since: float | None = None  # world received, DDS not matched yet
+    tick_pending: bool = False
+    sent: int = 0
+    sent_bytes: int = 0
+    received: int = 0
+    dropped: Counter[str] = field(default_factory=Counter)
+
+    def drop_counts(self) -> dict[str, int]:
+        """Messages dropped in this world, per reason (node and synchroniser)."""
+        out = Counter(dict(self.dropped))  # one C-level copy: the executor thread counts
+        if self.sync is not None:
+            out.update(self.sync.counters.dropped)
+        return dict(out)
+
+
+class _Worker:
+    """One thread that runs a robot's allocation jobs, one at a time, in submission order.
+
+    A job that raises is reported to ``on_error`` and the thread goes on: a robot whose
+    worker died would look alive and never allocate again.
+    """
+
+    def __init__(self, name: str, on_error: Callable[[Exception], None]) -> None:
+        self._jobs: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
+        self._on_error = on_error
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, job: Callable[[], None]) -> None:
+        self._jobs.put(job)
+
+    def close(self, timeout: float) -> None:
+        self._jobs.put(None)
+        if self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+
+    def _loop(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            try:
+                job()
+            except Exception as exc:  # noqa: BLE001 - see the class docstring
+                self._on_error(exc)
+
+
+class RobotNode(Node):
+    """One robot (see the module docstring). ``robot_id`` overrides the parameter."""
+
+    #: The parameters this node declares.
+    PARAMS: tuple[params.Param, ...] = params.ROBOT
+    #: Whether a world's simulated loss (``loss``/``seed``) is drawn; else it is refused.
+    SIMULATES_LOSS = False
+
+    def __init__(self, robot_id: int | None = None, **kwargs) -> None:
+        if robot_id is None:  # the name is fixed now: read the id before the node exists
+            robot_id = _probe_parameter("robot_id", **kwargs)
+        kwargs["parameter_overrides"] = [*kwargs.get("parameter_overrides", ()),
+                                         Parameter("robot_id", value=robot_id)]
+        super().__init__(topics.robot_node_name(robot_id), **kwargs)
+        self.params = params.declare(self, self.PARAMS)
+        self.robot_id: int = self.params.robot_id
+        self.limits = WorkLimits.of(self.params)
+        self.trust = Trust.from_parameter(self.params.keystore, robot_identity(self.robot_id))
+        self.timing = RoundTiming(self.params.round_timeout, self.params.dropout_timeout,
+                                  self.params.resend_period)
+        state_qos = qos.state(self.params.fleet_size)
+        self._world_sub = self.create_subscription(String, topics.WORLD, self._on_world,
+                                                   qos.world_reader())
+        self._state_sub = self.create_subscription(String, topics.STATE, self._on_state,
+                                                   state_qos)
+        self._state_pub = self.create_publisher(String, topics.STATE, state_qos)
+        self._result_pub = self.create_publisher(String, topics.RESULT, qos.result())
+        self._route_pub = self.create_publisher(Path, topics.route_topic(self.robot_id),
+                                                qos.latched())
+        self._timer = self.create_timer(self.timing.resend_period / 2, self._on_tick)
+        self._run: WorldRun | None = None
+        self._done: list[str] = []
+        self._echoes: deque[str] = deque(maxlen=ECHO_MEMORY)
+        self._echo_lock = threading.Lock()
+        self._worker = _Worker(f"{self.get_name()}-allocator", on_error=lambda exc: (
+            self.get_logger().error(f"allocation job failed: {exc!r}")))
+
+        self._early: deque[str] = self._early_memory()
+        self._early_dropped: Counter[str] = Counter()  # reason -> states dropped between worlds
+        self._peers: set[int] = set()  # robots heard in any world (DDS has matched them)
+
+    def destroy_node(self) -> None:
+        self._worker.close(WORKER_JOIN)
+        super().destroy_node()
+
+    # ------------------------------------------------------------ what tests read
+
+    @property
+    def _world(self) -> WorldMessage | None:
+        return self._run.world if self._run is not None else None
+
+    @property
+    def _sync(self) -> RoundSync | None:
+        return self._run.sync if self._run is not None else None
+
+    def _drop_counts(self) -> dict[str, int]:
+        return self._run.drop_counts() if self._run is not None else {}
+
+    # -------------------------------------------------------------- callbacks
+
+    def _on_world(self, msg: String) -> None:
+        try:
+            signer, body = self.trust.open(msg.data)
+            self.trust.admit(signer, "world", {})
+            world_msg = _decode_world(body, self.params.max_message_bytes)
+        except (CodecError, TrustError) as exc:
+            log_rejected("world", exc, node=self)
+            return
+        old = self._run
+        if world_msg.world_id in self._done or (old is not None and
+                                                world_msg.world_id == old.world.world_id):
+            return  # a re-delivery (transient local) of a world already run
+        if old is not None:
+            self._worker.submit(lambda: self._supersede(old, world_msg.world_id))
+        self._run = None
+        if world_msg.algorithm == ORACLE_LABEL:
+            return  # a world only the oracle answers
+        n_agents, n_tasks = world_msg.world.n_agents, world_msg.world.n_tasks
+        if not 0 <= self.robot_id < n_agents:
+            self.get_logger().info(f"idle in world {world_msg.world_id}: robot "
+                                   f"{self.robot_id} is not one of its {n_agents} agents")
+            return
+        run = self._run = WorldRun(world_msg, started=time.monotonic())
+        refusal = self.limits.refusal(n_agents, n_tasks)
+        if refusal is not None:
+            self.get_logger().warning(f"world {world_msg.world_id}: {refusal}")
+            self._worker.submit(lambda: self._report(run, Outcome(0, 0, False, (), (),
+                                                                  refusal)))
+            return
+        peers = frozenset(self._peers)
+        self._worker.submit(lambda: self._start(run, peers))
+        early, self._early = self._early, self._early_memory()
+        dropped, self._early_dropped = self._early_dropped, Counter()
+        run.received += len(early) + sum(dropped.values())
+        run.dropped.update(dropped)
+        for text in early:  # offered after the start job, in arrival order; they passed
+            RobotNode._take_state(self, text, early=True)  # any receive-side injection
+
+    def _on_state(self, msg: String) -> None:
+        if self._is_echo(msg.data):
+            return
+        if self._run is not None:
+            self._run.received += 1
+        self._take_state(msg.data)
+
+    def _take_state(self, text: str, *, early: bool = False) -> None:
+        """Authenticate, decode and check one received state of the current world and hand
+        it to the rounds (on the worker).
+
+        A state of another world may be of the next one, which a neighbour started before
+        this robot got its world message: it is kept (:data:`EARLY_PER_ROBOT`) and taken
+        (``early``) when that world starts, instead of waiting for a resend.
+        """
+        run = self._run
+        if run is None:
+            try:  # an oversized text is never kept for a world that would refuse it anyway
+                codec.check_size(text, self.params.max_message_bytes)
+            except CodecError as exc:
+                log_rejected("state", exc, node=self)
+                self._early_dropped[exc.reason] += 1  # counted in the next world's result
+                return
+            self._early.append(text)
+            return
+        world = run.world
+        try:
+            signer, body = self.trust.open(text)
+            state, wrong = _decode_state(body, world.world_id, world.algorithm,
+                                         world.world.n_agents, world.world.n_tasks,
+                                         self.params.max_message_bytes)
+            self.trust.admit(signer, "state", {"sender": state.sender})
+            if state.sender == self.robot_id:  # not our echo (see above): not ours at all
+                raise _Spoofed(f"a state under this robot's own id {self.robot_id} that it "
+                               "did not send")
+            if wrong is not None:
+                raise wrong
+        except (CodecError, TrustError, StateError, _Spoofed) as exc:
+            reason = SEMANTICS if isinstance(exc, StateError) else exc.reason
+            if reason == "world_id":  # routine: the previous world's, or the next's
+                if not early:
+                    self._early.append(text)
+                    run.dropped[reason] += 1
+                return
+            log_rejected("state", exc, node=self)
+            run.dropped[reason] += 1
+            return
+        self._peers.add(state.sender)
+        self._worker.submit(lambda: self._step(run, lambda now: self._offer(run, state, now)))
+
+    def _on_tick(self) -> None:
+        run = self._run
+        if run is not None and not run.tick_pending:
+            run.tick_pending = True  # one tick queued at a time, however long a step takes
+            self._worker.submit(lambda: self._tick(run))
+
+    # ------------------------------------------------------ on the worker thread
+
+    def _start(self, run: WorldRun, peers: frozenset[int]) -> None:
+        """Build the allocator and the synchroniser of a world, then begin when matched
+        (``peers``: robots heard in earlier worlds, which DDS has matched already)."""
+        now = time.monotonic()
+        try:
+            started = start_world(run.world, self.robot_id, now=now, timing=self.timing,
+                                  simulate_loss=self.SIMULATES_LOSS, matched=peers)
+        except Exception as exc:  # noqa: BLE001 - e.g. options the algorithm refuses
+            self.get_logger().error(f"world {run.world.world_id}: cannot start: {exc}")
+            self._report(run, Outcome(0, 0, False, (), (), f"cannot start: {exc}"))
+            return
+        if isinstance(started, Outcome):
+            self._report(run, started)
+            return
+        run.sync = started
+        run.waiting_since = now
+        self._start_when_matched(run, now)
+
+    def _offer(self, run: WorldRun, state: StateMessage, now: float) -> Sequence[StateMessage]:
+        return run.sync.offer(state, now) if run.sync is not None else ()
+
+    def _tick(self, run: WorldRun) -> None:
+        run.tick_pending = False
+        if run.sync is None:
+            return
+        if run.waiting_since is not None:
+            self._start_when_matched(run, time.monotonic())
+        else:
+            self._step(run, run.sync.tick)
+
+    def _start_when_matched(self, run: WorldRun, now: float) -> None:
+        """Begin round 1 once DDS has matched the state topic with every robot of the world
+        (or after a round timeout): a state published before matching reaches nobody, and
+        would cost a resend period per unmatched peer. States that arrive meanwhile wait
+        in the synchroniser's inbox."""
+        assert run.sync is not None and run.waiting_since is not None
+        n = run.world.world.n_agents
+        matched = self._state_pub.get_subscription_count() >= n and \
+            self._state_sub.get_publisher_count() >= n
+        if matched or now - run.waiting_since > self.timing.round_timeout:
+            run.waiting_since = None
+            self._step(run, run.sync.start)
+
+    def _supersede(self, run: WorldRun, by: str) -> None:
+        """A new world arrived: stop the old one and tell its neighbours (no result)."""
+        sync = run.sync
+        if sync is None or sync.finished:
+            return
+        self.get_logger().warning(f"world {run.world.world_id} superseded by {by}")
+        with suppress(CodecError):
+            self._publish_states(run, [sync.abort(f"superseded by {by}")])
+
+    def _step(self, run: WorldRun, action: Callable[[float], Sequence[StateMessage]]) -> None:
+        """Run one synchroniser step, publish what it returns, report when it stops.
+
+        The allocator and the payload it produces are beyond this node's control: if either
+        fails (an exception, or a state the schema refuses), this robot gives the world up
+        and reports why, but the node lives on for the next world.
+        """
+        sync = run.sync
+        if sync is None or sync.finished:
+            return  # a state queued behind the world's end (or before it could start)
+        timeouts, lost = sync.counters.timeouts, set(sync.counters.lost_peers)
+        try:
+            out = list(action(time.monotonic()))
+            self._publish_states(run, out)
+        except Exception as exc:  # noqa: BLE001 - see the docstring
+            self.get_logger().error(f"world {sync.world_id}: giving up: {exc!r}")
+            final = sync.abort(f"{type(exc).__name__}: {exc}")
+            out = [final] if final is not None else []
+            with suppress(CodecError):
+                self._publish_states(run, out)
+        if sync.counters.timeouts > timeouts:
+            self.get_logger().warning(f"world {sync.world_id}: round {sync.round} timed out "
+                                      "waiting for neighbours; proceeding with what it has")
+        for peer in sorted(set(sync.counters.lost_peers) - lost):
+            self.get_logger().warning(f"world {sync.world_id}: neighbour {peer} lost "
+                                      f"(silent for {self.timing.dropout_timeout} s)")
+        if sync.finished:
+            assert sync.outcome is not None
+            if sync.final_message is not None and sync.final_message not in out:
+                with suppress(CodecError):
+                    self._publish_states(run, [sync.final_message])
+            self._report(run, sync.outcome)
+
+    # ---------------------------------------------------------------- helpers
+
+    def _early_memory(self) -> deque[str]:
+        return deque(maxlen=EARLY_PER_ROBOT * self.params.fleet_size)
+
+    def _is_echo(self, text: str) -> bool:
+        with self._echo_lock:
+            return text in self._echoes
+
+    def _publish_states(self, run: WorldRun, messages: Sequence[StateMessage | None]) -> None:
+        for message in messages:
+            if message is not None:
+                self._publish(run, message)
+
+    def _publish(self, run: WorldRun, message: StateMessage) -> None:
+        """Publish one state of ``run``'s world, sealed (remembered, to skip its echo)."""
+        world = run.world.world
+        text = self.trust.seal_to_robots(codec.encode_state(
+            message, n_agents=world.n_agents, n_tasks=world.n_tasks), range(world.n_agents))
+        with self._echo_lock:
+            self._echoes.append(text)
+        self._state_pub.publish(String(data=text))
+        run.sent += 1
+        run.sent_bytes += len(text)
+
+    def _report(self, run: WorldRun, outcome: Outcome) -> None:
+        """Publish the result and the route of the world just finished."""
+        world_msg = run.world
+        world = world_msg.world
+        route = list(outcome.route)
+        if world_msg.refine and outcome.converged and route:
+            from gaca_ros.core.refine import refine_routes
+
+            mine = [route if i == self.robot_id else [] for i in range(world.n_agents)]
+            route = list(refine_routes(world, mine)[self.robot_id])
+        sync = run.sync
+        resends = timeouts = catch_ups = 0
+        lost: tuple[int, ...] = ()
+        if sync is not None:
+            resends, timeouts = sync.counters.resends, sync.counters.timeouts
+            catch_ups = sync.counters.catch_ups
+            lost = tuple(sorted(sync.lost))
+            self._peers.difference_update(sync.counters.lost_peers)  # DDS may re-match them
+        result = ResultMessage(
+            world_id=world_msg.world_id, robot=self.robot_id, route=tuple(route),
+            iterations=outcome.iterations, rounds=outcome.rounds, converged=outcome.converged,
+            cost=world.route_cost(self.robot_id, route),
+            owners=outcome.owners if outcome.owners else (-1,) * world.n_tasks,
+            reason=outcome.reason, seconds=time.monotonic() - run.started,
+            counters=Counters(sent=run.sent, sent_bytes=run.sent_bytes,
+                              received=run.received, resends=resends, timeouts=timeouts,
+                              catch_ups=catch_ups, lost_peers=lost,
+                              dropped=run.drop_counts()))
+        self._result_pub.publish(String(data=self.trust.seal(
+            codec.encode_result(result, n_tasks=world.n_tasks))))
+        self._route_pub.publish(self._path(world_msg, route))
+        self._done = [*self._done[-DONE_MEMORY + 1:], world_msg.world_id]
+        self.get_logger().info(
+            f"world {world_msg.world_id}: {len(route)} task(s), cost {result.cost:.3f}, "
+            f"iterations {outcome.iterations}, rounds {outcome.rounds}, "
+            f"{'converged' if outcome.converged else 'NOT converged: ' + str(outcome.reason)}")
+
+    def _path(self, world_msg: WorldMessage, route: Sequence[int]) -> Path:
+        """The route as poses at the task positions, in visiting order."""
+        tasks = world_msg.world.tasks
+        path = Path()
+        path.header.frame_id = topics.FRAME_ID
+        path.header.stamp = self.get_clock().now().to_msg()
+        for task in route:
+            pose = PoseStamped()
+            pose.header = path.header
+            pose.pose.position.x, pose.pose.position.y = (float(v) for v in tasks[task])
+            pose.pose.orientation.w = 1.0
+            path.poses.append(pose)
+        return path
+
+
+def make_robots(node_class: type[RobotNode] = RobotNode, **node_kwargs) -> list[RobotNode]:
+    """The robots of this process: one per ``robot_ids`` entry, else one for ``robot_id``.
+
+    ``node_kwargs`` go to every node (e.g. ``context=`` for tests with private contexts).
+    """
+    ids = _probe_parameter("robot_ids", **node_kwargs)
+    if not ids:
+        return [node_class(**node_kwargs)]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"robot_ids {ids} repeats an id")
+    return [node_class(robot_id, **node_kwargs) for robot_id in ids]
+
+
+def _probe_parameter(name: str, **node_kwargs):
+    """Robot parameter ``name`` as the process's arguments set it, read by a probe node
+    that owns no DDS endpoint: a node's name is fixed when it is built, so the robot's id
+    must be known before its node exists.
+
+    A RobotNode cannot serve as the probe: measured with 20 robot processes, destroying a
+    node's state and world readers and creating the same readers again in the same
+    participant left the new ones deaf for the whole run in about half the runs.
+    """
+    overrides = [*node_kwargs.get("parameter_overrides", ()),
+                 Parameter("start_type_description_service", value=False)]
+    probe = Node(PROBE_NODE, **{**node_kwargs, "parameter_overrides": overrides},
+                 start_parameter_services=False, enable_rosout=False)
+    try:
+        return getattr(params.declare(probe, [p for p in params.ROBOT if p.name == name]),
+                       name)
+    finally:
+        probe.destroy_node()
+
+
+def make_executor(**kwargs) -> Executor:
+    """The events executor (see the module docstring), else the single-threaded one."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return SingleThreadedExecutor(**kwargs)
+    return EventsExecutor(**kwargs)
+
+
+def main(args: list[str] | None = None, node_class: type[RobotNode] = RobotNode) -> None:
+    """Spin this process's robots until Ctrl-C or shutdown, then destroy them."""
+    rclpy.init(args=args)
+    from gaca_ros.ros.nodes import fleet_robot
+
+    mode, ids = fleet_robot.requested_mode()
+    if mode == "fleet":  # -p mode:=fleet (docs/fleet_mode.md)
+        fleet_robot.main(robot_ids=ids)
+        return
+    try:
+        nodes = make_robots(node_class)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        rclpy.try_shutdown()
+        return
+    except BaseException:
+        rclpy.try_shutdown()
+        raise
+    spin_until_shutdown(nodes)
+
+
+def spin_until_shutdown(nodes: Sequence[Node]) -> None:
+    """Spin ``nodes`` on one executor until Ctrl-C or shutdown, then destroy them and shut
+    rclpy down whatever stopped the spin (the Jazzy idiom; every node process uses it)."""
+    try:
+        executor = make_executor()
+        for node in nodes:
+            executor.add_node(node)
+        # spin_once in a loop: the events executor's spin() dispatches nothing in rclpy 7.1.6
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.5)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,131 @@
+"""The task feeder: plays a scenario's timeline onto the fleet's topics.
+
+Each batch of tasks with one release time goes out as one ``task.v1`` message on
+``/fleet/tasks`` at that scenario time, cancellations (``cancel`` parameter) on
+``/fleet/cancel``, kills and joins on ``/fleet/sim/control`` for the simulated fleet.
+Scenario time counts from the sim's start (``/fleet/sim/start``) on the ROS clock.
+
+Everything it publishes is idempotent (a task id is learnt once, a dead robot cannot die
+again), which keeps it simple and robust: whenever a topic gains a subscriber (a robot
+that started late, or every robot right after this feeder was restarted mid-run) it
+publishes everything already due on that topic again, so nothing is lost on a publisher
+that DDS had not matched yet, and nothing happens twice.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import rclpy
+from rclpy.node import Node
+from std_msgs.msg import String
+
+from gaca_ros.core.online.scenario import Scenario, Task, load_scenario
+from gaca_ros.ros.protocol import params, topics
+from gaca_ros.ros.nodes import qos
+from gaca_ros.wire import fleet as wire
+from gaca_ros.ros.protocol.fleet_params import FEEDER
+from gaca_ros.ros.nodes.robot import spin_until_shutdown as spin
+from gaca_ros.ros.nodes.fleet_sim import parse_start
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One thing to publish at scenario time ``time``: topic and text."""
+
+    time: float
+    topic: str
+    text: str
+
+
+def parse_cancels(text: str) -> list[tuple[str, float]]:
+    """``t3@12.5,t7@40`` -> [(task, time), ...]; a bad entry is a ValueError naming it."""
+    out = []
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        task, sep, when = item.rpartition("@")
+        try:
+            if not sep or not task:
+                raise ValueError(item)
+            moment = float(when)
+            if moment < 0:
+                raise ValueError(item)
+        except ValueError:
+            raise ValueError(f"cancel: expected TASK@TIME with TIME >= 0, got {item!r}") \
+                from None
+        out.append((task, moment))
+    return out
+
+
+def timeline(scenario: Scenario,
+             cancels: Sequence[tuple[str, float]] = ()) -> list[Entry]:
+    """What the feeder publishes, in time order: task batches per release time, cancels,
+    kills and joins (the latter two for the simulated fleet)."""
+    batches: dict[float, list[Task]] = {}
+    for task in scenario.tasks:
+        batches.setdefault(task.release, []).append(task)
+    entries = [Entry(t, topics.FLEET_TASKS, wire.encode_tasks(batch))
+               for t, batch in batches.items()]
+    entries += [Entry(t, topics.FLEET_CANCEL, wire.encode_cancel([task]))
+                for task, t in cancels]
+    entries += [Entry(k.time, topics.SIM_CONTROL, json.dumps({"kill": k.robot}))
+                for k in scenario.kills]
+    entries += [Entry(j.time, topics.SIM_CONTROL,
+                      json.dumps({"join": {"id": j.robot, "start": list(j.start)}}))
+                for j in scenario.joins]
+    order = {topics.SIM_CONTROL: 0, topics.FLEET_TASKS: 1, topics.FLEET_CANCEL: 2}
+    return sorted(entries, key=lambda e: (e.time, order[e.topic]))
+
+
+class FeederNode(Node):
+    """Publishes the timeline on the ROS clock (see the module docstring)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("task_feeder", **kwargs)
+        self.params = params.declare(self, FEEDER)
+        self.scenario = load_scenario(self.params.scenario_file)
+        self.entries = timeline(self.scenario, parse_cancels(self.params.cancel))
+        self.published = 0
+        self.start: float | None = None
+        self._matched = {topic: 0 for topic in self._topics()}
+        self._pubs = {topic: self.create_publisher(String, topic, qos.tasks())
+                      for topic in self._topics()}
+        self.create_subscription(String, topics.SIM_START, self._on_start, qos.latched())
+        self.create_timer(0.02, self._on_timer)
+
+    @staticmethod
+    def _topics() -> tuple[str, ...]:
+        return (topics.FLEET_TASKS, topics.FLEET_CANCEL, topics.SIM_CONTROL)
+
+    def _on_start(self, msg: String) -> None:
+        start = parse_start(msg.data)
+        if start is not None and self.start is None:
+            self.start = start
+            self.get_logger().info(f"scenario {self.scenario.name!r}: {len(self.entries)} "
+                                   f"publications from ROS time {start:.3f}")
+
+    def _on_timer(self) -> None:
+        if self.start is None:
+            return
+        now = self.get_clock().now().nanoseconds * 1e-9 - self.start
+        for topic, pub in self._pubs.items():
+            count = pub.get_subscription_count()
+            if count > self._matched[topic]:
+                for entry in self.entries[:self.published]:
+                    if entry.topic == topic:
+                        pub.publish(String(data=entry.text))
+            self._matched[topic] = count
+        while self.published < len(self.entries) and self.entries[self.published].time <= now:
+            entry = self.entries[self.published]
+            self._pubs[entry.topic].publish(String(data=entry.text))
+            self.published += 1
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    spin([FeederNode()])
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,85 @@
+"""Fleet-mode parameters, one table per node, defaults read from ``config/fleet_*.yaml``.
+
+Plain data (no rclpy), built like the other nodes' tables in :mod:`gaca_ros.ros.protocol.params`:
+the YAML holds the defaults, this module the descriptions and ranges. Times are seconds of
+ROS time, which is simulated time when ``use_sim_time`` is on: ``gaca fleet`` scales the
+timeouts by its time scale so that they mean the same wall-clock margins at any speed.
+"""
+
+from __future__ import annotations
+
+# the same table builder as every other node's parameters (YAML defaults + descriptions)
+from gaca_ros.ros.protocol.params import _LIMITS, FLOAT_MAX, INT_MAX, Param
+from gaca_ros.ros.protocol.params import _Doc as Doc
+from gaca_ros.ros.protocol.params import _table as table
+
+#: The pose message types a robot accepts, by parameter value.
+POSE_TYPES = ("pose_stamped", "odometry", "pose_with_covariance")
+_SECONDS = (1e-3, FLOAT_MAX)
+
+FLEET_ROBOT: tuple[Param, ...] = table("fleet_robot", {
+    "mode": Doc("'fleet': online allocation from poses and announced tasks (this node); "
+                "anything else runs the experiment robot."),
+    "robot_id": Doc("This robot's id (unique in the fleet).", (0, INT_MAX)),
+    "robot_ids": Doc("Run one robot per id in this process, each in its namespace "
+                     "/robot_<id>, instead of robot_id alone.", array_of=int),
+    "algorithm": Doc("Allocator of each epoch: gaca or cbba."),
+    "pose_topic": Doc("Where the pose comes from (relative: in the robot's namespace); e.g. "
+                      "amcl_pose with pose_type pose_with_covariance."),
+    "pose_type": Doc("Type of pose_topic: pose_stamped, odometry (nav_msgs/Odometry) or "
+                     "pose_with_covariance (what AMCL publishes)."),
+    "goal_tolerance": Doc("A task is done when the pose is this close to it (m).",
+                          (0.0, FLOAT_MAX)),
+    "round_time": Doc("Pace of the robot's rounds while an epoch is agreed or allocated (s).",
+                      _SECONDS),
+    "round_timeout": Doc("An allocation round goes on without a roster member silent this "
+                         "long (s); keep it at dropout_timeout, so that the round that goes on "
+                         "drops the member and restarts the epoch.", _SECONDS),
+    "dropout_timeout": Doc("Silence after which a robot leaves the roster and its tasks are "
+                           "released (s).", _SECONDS),
+    "heartbeat": Doc("Longest gap between two states of an idle robot (s); shorter than "
+                     "dropout_timeout.", _SECONDS),
+    "discovery_rounds": Doc("Rounds a robot listens after its first pose before it may "
+                            "propose an epoch.", (0, INT_MAX)),
+    "reallocate": Doc("Re-allocate every open task each epoch (false: keep routes, allocate "
+                      "only what nobody holds)."),
+    "max_message_bytes": _LIMITS["max_message_bytes"],
+})
+
+FLEET_SIM: tuple[Param, ...] = table("fleet_sim", {
+    "scenario_file": Doc("Scenario JSON (robots' starts, speed, joins)."),
+    "time_scale": Doc("Simulated seconds per wall-clock second.", (1e-3, 1e3)),
+    "clock_rate": Doc("Clock messages (and motion steps) per wall-clock second.", (1.0, 1e4)),
+    "pose_rate": Doc("Poses per simulated second and robot (arrivals at a route point are "
+                     "published at once besides).", (1e-3, 1e4)),
+    "stall_timeout": Doc("A robot whose state has not been heard for this long (s of ROS "
+                         "time) holds still, as a robot whose computer hangs would stop.",
+                         _SECONDS),
+    "run_dir": Doc("Where robot processes' parameter files, logs and robots.json (label -> "
+                   "pid) go; empty: the sim starts no robots."),
+    "robot_parameters": Doc("JSON object of fleet robot parameters for the robot processes "
+                            "the sim starts."),
+    "robots_per_process": Doc("Initial robots per process (a robot the scenario kills gets "
+                              "its own, and so does each joining robot).", (1, INT_MAX)),
+    "start_margin": Doc("Wall seconds every initial robot must have been heard before the "
+                        "scenario starts, so that they have heard each other too.",
+                        (0.0, FLOAT_MAX)),
+    "wait_timeout": Doc("Wall seconds to wait for every initial robot before the scenario "
+                        "starts anyway.", _SECONDS),
+})
+
+FEEDER: tuple[Param, ...] = table("fleet_feeder", {
+    "scenario_file": Doc("Scenario JSON whose tasks, kills and joins are played."),
+    "cancel": Doc("Comma-separated TASK@TIME: cancel TASK at scenario time TIME."),
+})
+
+OBSERVER: tuple[Param, ...] = table("fleet_observer", {
+    "scenario_file": Doc("Scenario JSON: which tasks and robots to expect."),
+    "events_path": Doc("Where the observation (events, paths, counts) is written."),
+    "bag_path": Doc("Record every fleet topic to this rosbag2 directory (MCAP); empty: no "
+                    "bag."),
+    "settle": Doc("Simulated seconds to keep observing after the last task is done.",
+                  (0.0, FLOAT_MAX)),
+    "deadline": Doc("Scenario time after which the run ends, done or not (0: none).",
+                    (0.0, FLOAT_MAX)),
+})

@@ -1,0 +1,1 @@
+"""Figures (matplotlib): the paper's plots from records, online trajectories and timelines."""

@@ -1,0 +1,171 @@
+"""Fleet-mode messages <-> core types, through the one codec and the schema files.
+
+Pure (no rclpy): ``task.v1`` (tasks announced by anyone), ``cancel.v1``, ``task_status.v1``
+(what robots say about each task), ``fleet_state.v1`` (an
+:class:`~gaca_ros.core.online.RobotState`, robot -> robots) and ``fleet_event.v1`` (a robot's
+online events, for observers and bags). Every decoder raises
+:class:`~gaca_ros.wire.codec.CodecError` with a reason, so a node counts and drops bad input and
+never crashes on it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from gaca_ros.wire.codec import DEFAULT_MAX_BYTES, CodecError, default_codec
+from gaca_ros.core.interface import AgentState
+from gaca_ros.core.online.robot import EpochSpec, Knowledge, RobotState, StartReport
+from gaca_ros.core.online.scenario import Task
+
+#: Task statuses of ``task_status.v1``, in the order a task normally passes them.
+STATUSES = ("pending", "assigned", "active", "done", "cancelled")
+
+
+@dataclass(frozen=True)
+class TaskStatus:
+    """One robot's word on one task (see ``msg_schemas/task_status.v1.json``)."""
+
+    id: str
+    status: str
+    robot: int | None
+    epoch: int | None
+    time: float
+    by: int
+
+
+# ------------------------------------------------------------------ tasks, cancels
+
+def encode_tasks(tasks: Sequence[Task], *, priority: Mapping[str, float] | None = None) -> str:
+    """Tasks released together, as one ``task.v1`` message (so robots learn them at once)."""
+    items = []
+    for task in tasks:
+        item: dict[str, Any] = {"id": task.id, "position": [float(v) for v in task.position]}
+        if priority and task.id in priority:
+            item["priority"] = float(priority[task.id])
+        items.append(item)
+    return default_codec().encode_kind("task", {"tasks": items})
+
+
+def decode_tasks(text: str | bytes, *, now: float,
+                 max_bytes: int = DEFAULT_MAX_BYTES) -> list[Task]:
+    """The tasks of a ``task.v1`` message, released at ``now`` (the receiver's time: when it
+    learnt them); ``priority`` and ``metadata`` are accepted and ignored."""
+    data = default_codec().decode_kind("task", text, max_bytes=max_bytes)
+    ids = [item["id"] for item in data["tasks"]]
+    if len(set(ids)) != len(ids):
+        raise CodecError("schema", "tasks: repeat an id")
+    return [Task(item["id"], (float(item["position"][0]), float(item["position"][1])),
+                 float(now)) for item in data["tasks"]]
+
+
+def encode_cancel(ids: Sequence[str]) -> str:
+    return default_codec().encode_kind("cancel", {"ids": list(ids)})
+
+
+def decode_cancel(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> list[str]:
+    return list(default_codec().decode_kind("cancel", text, max_bytes=max_bytes)["ids"])
+
+
+# ------------------------------------------------------------------------ status
+
+def encode_status(status: TaskStatus) -> str:
+    return default_codec().encode_kind("task_status", {
+        "id": status.id, "status": status.status, "robot": status.robot,
+        "epoch": status.epoch, "time": float(status.time), "by": int(status.by)})
+
+
+def decode_status(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> TaskStatus:
+    d = default_codec().decode_kind("task_status", text, max_bytes=max_bytes)
+    return TaskStatus(d["id"], d["status"], d["robot"], d["epoch"], float(d["time"]), d["by"])
+
+
+# ------------------------------------------------------------------------ events
+
+def encode_event(robot: int, record: Mapping[str, Any]) -> str:
+    return default_codec().encode_kind("fleet_event", {"by": int(robot), "record": dict(record)})
+
+
+def decode_event(text: str | bytes, *,
+                 max_bytes: int = DEFAULT_MAX_BYTES) -> tuple[int, dict[str, Any]]:
+    d = default_codec().decode_kind("fleet_event", text, max_bytes=max_bytes)
+    return d["by"], dict(d["record"])
+
+
+# ------------------------------------------------------------------------ states
+
+def _point(value: Sequence[float]) -> tuple[float, float]:
+    return (float(value[0]), float(value[1]))
+
+
+def encode_state(state: RobotState) -> str:
+    """A robot's round state as ``fleet_state.v1``."""
+    k = state.knowledge
+    spec = state.epoch
+    alloc = state.alloc
+    data: dict[str, Any] = {
+        "sender": int(state.sender), "time": float(state.time),
+        "position": list(_point(state.position)), "route": list(state.route),
+        "knowledge": {"version": int(k.version),
+                      "tasks": [{"id": t.id, "position": list(_point(t.position)),
+                                 "release": float(t.release)} for t in k.tasks.values()],
+                      "done": {tid: int(r) for tid, r in k.done.items()},
+                      "cancelled": sorted(k.cancelled)},
+        "epoch": None if spec is None else {
+            "number": spec.number, "proposer": spec.proposer, "tasks": list(spec.tasks),
+            "roster": list(spec.roster)},
+        "effective": None if state.effective is None else list(state.effective),
+        "reports": [{"robot": r.robot, "start": list(_point(r.start)), "kept": list(r.kept),
+                     "done": list(r.done)} for r in state.reports.values()],
+        "alloc": None if alloc is None else {
+            "algorithm": alloc.algorithm, "sender": int(alloc.sender), "step": int(alloc.step),
+            "z": alloc.z, "y": alloc.y, "s": alloc.s, "o": alloc.o, "done": bool(alloc.done),
+            "payload": alloc.payload}}
+    codec = default_codec()
+    return codec.encode_kind("fleet_state", data, _state_ctx(data))
+
+
+def _state_ctx(data: Mapping[str, Any]) -> Any:
+    """Sizes of the allocator lists come from the message: its epoch's roster and its own
+    ``z`` (both are then checked against each other and against the payload schema)."""
+    codec = default_codec()
+    alloc, epoch = data.get("alloc"), data.get("epoch")
+    if not isinstance(alloc, dict):
+        return codec.payload_ctx("", None, None)
+    roster = epoch.get("roster") if isinstance(epoch, dict) else None
+    z = alloc.get("z")
+    algorithm = alloc.get("algorithm")
+    return codec.payload_ctx(algorithm if isinstance(algorithm, str) else "",
+                             len(roster) if isinstance(roster, list) else 0,
+                             len(z) if isinstance(z, (list, np.ndarray)) else None)
+
+
+def decode_state(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> RobotState:
+    """A received ``fleet_state.v1`` as the :class:`RobotState` the online robot takes."""
+    d = default_codec().decode_kind("fleet_state", text, ctx=_state_ctx, max_bytes=max_bytes)
+    if d["alloc"] is not None and d["epoch"] is None:
+        raise CodecError("schema", "alloc: an allocator state outside any epoch")
+    k = d["knowledge"]
+    tasks = {}
+    for item in k["tasks"]:
+        if item["id"] in tasks:
+            raise CodecError("schema", f"knowledge.tasks: repeat id {item['id']!r}")
+        tasks[item["id"]] = Task(item["id"], _point(item["position"]), float(item["release"]))
+    knowledge = Knowledge(k["version"], MappingProxyType(tasks),
+                          MappingProxyType(dict(k["done"])), frozenset(k["cancelled"]))
+    e = d["epoch"]
+    spec = None if e is None else EpochSpec(
+        e["number"], e["proposer"], tuple(e["tasks"]), tuple(int(r) for r in e["roster"]))
+    reports = {r["robot"]: StartReport(r["robot"], _point(r["start"]), tuple(r["kept"]),
+                                       tuple(r["done"])) for r in d["reports"]}
+    a = d["alloc"]
+    alloc = None if a is None else AgentState(
+        algorithm=a["algorithm"], sender=a["sender"], step=a["step"], z=a["z"], y=a["y"],
+        s=a["s"], o=a["o"], done=a["done"], payload=a["payload"])
+    effective = None if d["effective"] is None else (int(d["effective"][0]),
+                                                     int(d["effective"][1]))
+    return RobotState(d["sender"], float(d["time"]), _point(d["position"]), tuple(d["route"]),
+                      knowledge, spec, effective, MappingProxyType(reports), alloc)
