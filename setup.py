@@ -33,6 +33,7 @@ setup(
             "fault_robot = gaca_ros.ros.nodes.fault_robot:main",
             "coordinator = gaca_ros.ros.nodes.coordinator:main",
             "oracle = gaca_ros.ros.nodes.oracle:main",
+            "fleet_robot = gaca_ros.ros.nodes.fleet_robot:main",
             "fleet_sim = gaca_ros.ros.nodes.fleet_sim:main",
             "task_feeder = gaca_ros.ros.nodes.task_feeder:main",
             "fleet_observer = gaca_ros.ros.nodes.fleet_observer:main",

@@ -1,7 +1,6 @@
-# Parameters of `robot` in fleet mode (`-p mode:=fleet`): the defaults the node declares.
+# Parameters of `fleet_robot` (fleet mode): the defaults the node declares.
 /**:
   ros__parameters:
-    mode: fleet
     robot_id: 0
     robot_ids: []
     algorithm: gaca

@@ -4,8 +4,8 @@
         protocol:=paper sizes:=20 per_size:=5 algorithms:=gaca,cbba-minsum
 
 Which processes start with which parameters is decided by tested Python
-(``gaca_ros.ros.runner.launch_args.nodes_from_launch_arguments``), the same description the scripted
-``gaca experiment --transport ros`` uses; this file only declares the arguments and maps the
+(``gaca_ros.ros.runner.launch_args.nodes_from_launch_arguments``), the same description the
+scripted ``gaca experiment --transport ros`` uses; this file only declares the arguments and maps the
 description onto launch actions. Every node gets its ``config/*.yaml`` (the very file its
 declared defaults come from) and then the fleet's values for it. Isolate DDS yourself when needed (e.g. run inside
 ``unshare -n`` or set ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and a ROS_DOMAIN_ID).

@@ -38,8 +38,8 @@ def _fleet(context):
         ids = [r for r, _ in scenario.robots] + [j.robot for j in scenario.joins]
     else:
         ids = list(range(int(value["robots"])))
-    actions = [Node(package="gaca_ros", executable="robot", namespace=f"robot_{i}",
-                    parameters=[{"mode": "fleet", "robot_id": i, "use_sim_time": sim_time,
+    actions = [Node(package="gaca_ros", executable="fleet_robot", namespace=f"robot_{i}",
+                    parameters=[{"robot_id": i, "use_sim_time": sim_time,
                                  "algorithm": value["algorithm"]}],
                     output="screen", emulate_tty=True) for i in ids]
     if sim:

@@ -36,7 +36,8 @@ def test_colcon_builds_the_package_with_its_executables(tmp_path):
         cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stdout + result.stderr
     install = tmp_path / "install" / "gaca_ros"
-    for executable in ("robot", "fault_robot", "coordinator", "oracle"):
+    for executable in ("robot", "fault_robot", "coordinator", "oracle", "fleet_robot",
+                       "fleet_sim", "task_feeder", "fleet_observer"):
         assert (install / "lib" / "gaca_ros" / executable).is_file(), executable
     share = install / "share"
     assert (share / "ament_index" / "resource_index" / "packages" / "gaca_ros").is_file()
@@ -48,8 +49,9 @@ def test_colcon_builds_the_package_with_its_executables(tmp_path):
     # source tree's
     site = next((install / "lib").glob("python3*/site-packages"))
     probe = subprocess.run(
-        [sys.executable, "-c", "import gaca_ros, gaca_ros.wire.codec as c, gaca_ros.ros.protocol.params as p; "
-         "print(gaca_ros.__file__); print(c.default_codec().directory); print(p.config_dir())"],
+        [sys.executable, "-c", "import gaca_ros, gaca_ros.wire.codec as c, "
+         "gaca_ros.ros.protocol.params as p; print(gaca_ros.__file__); "
+         "print(c.default_codec().directory); print(p.config_dir())"],
         cwd=tmp_path, env={"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"},
         capture_output=True, text=True, timeout=120)
     assert probe.returncode == 0, probe.stderr

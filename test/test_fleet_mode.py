@@ -15,7 +15,8 @@ from gaca_ros.core.online.scenario import Task, scenario_from_dict
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.wire import fleet as wire
 from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT
-from gaca_ros.ros.nodes.task_feeder import parse_cancels, timeline
+from gaca_ros.ros.nodes.task_feeder import timeline
+from gaca_ros.ros.protocol.fleet_params import parse_cancels
 from gaca_ros.ros.protocol.gate import RoundGate
 from gaca_ros.ros.protocol.motion import Body
 

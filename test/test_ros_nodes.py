@@ -32,6 +32,7 @@ from gaca_ros.ros.nodes import qos  # noqa: E402
 from gaca_ros.ros.nodes.coordinator import CoordinatorNode  # noqa: E402
 from gaca_ros.ros.nodes.oracle import OracleNode  # noqa: E402
 from gaca_ros.ros.nodes import robot as robot_node  # noqa: E402
+from gaca_ros.ros import runtime  # noqa: E402
 from gaca_ros.ros.nodes.fault_robot import FaultRobotNode  # noqa: E402
 from gaca_ros.ros.nodes.robot import RobotNode, make_robots  # noqa: E402
 from gaca_ros.wire.trust import (COORDINATOR_IDENTITY, KEYSTORE_ENV, Keystore, Trust,  # noqa: E402
@@ -389,7 +390,7 @@ def test_robot_main_destroys_its_nodes_and_shuts_down_whatever_stops_the_spin(mo
             raise RuntimeError("the executor broke")
 
     monkeypatch.setattr(RobotNode, "destroy_node", recording_destroy)
-    monkeypatch.setattr(robot_node, "make_executor", Failing)
+    monkeypatch.setattr(runtime, "make_executor", Failing)
     with pytest.raises(RuntimeError, match="executor broke"):
         robot_node.main(["--ros-args", "-p", "robot_ids:=[4, 6]"])
     assert destroyed == [4, 6] and not rclpy.ok()

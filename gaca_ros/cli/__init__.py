@@ -25,6 +25,17 @@ class UsageError(Exception):
     """Bad input detected after argument parsing; printed as one line, exit code 2."""
 
 
+def require_ros(what: str, instead: str = "") -> None:
+    """Refuse ``what`` (a command that starts ROS node processes) in one line where rclpy
+    cannot be imported, rather than a traceback from every node it would start. The other
+    commands never import rclpy, so they run on machines without ROS (a Dask worker)."""
+    try:
+        import rclpy  # noqa: F401
+    except ImportError as exc:
+        raise UsageError(f"{what} needs ROS 2 Jazzy rclpy, which cannot be imported here "
+                         f"({exc}; ./scripts/setup.sh installs it){instead}") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gaca", description="Decentralised multi-robot task allocation (GACA, CBBA, MILP).")

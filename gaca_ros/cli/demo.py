@@ -16,7 +16,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from gaca_ros.cli import UsageError
+from gaca_ros.cli import UsageError, require_ros
 from gaca_ros.core.generate import paper_worlds
 from gaca_ros.core.world import World
 from gaca_ros.lab.experiment import parse_algorithms, run_experiment
@@ -89,6 +89,8 @@ def run(args: argparse.Namespace) -> int:
     labels = parse_algorithms(args.algorithms, settings)
     worlds = demo_worlds(args.robots, args.worlds, args.world_seed)
     preflight(labels, settings)
+    if args.transport == "ros":
+        require_ros("gaca demo", "; or use --transport inproc")
     if args.out_dir.exists() and not args.out_dir.is_dir():
         raise UsageError(f"--out-dir {args.out_dir} is not a directory")
     args.out_dir.mkdir(parents=True, exist_ok=True)

@@ -15,7 +15,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from gaca_ros.cli import UsageError
+from gaca_ros.cli import UsageError, require_ros
 from gaca_ros.cli.solve import add_run_arguments, settings_from_args
 from gaca_ros.core.generate import PROTOCOLS, protocol_worlds
 from gaca_ros.core.world import World, load_worlds
@@ -127,6 +127,8 @@ def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     labels = parse_algorithms(args.algorithms, settings)
     timing, faults = ros_options(args)
+    if args.transport == "ros":
+        require_ros("gaca experiment --transport ros", "; or use --transport inproc")
     worlds = selected_worlds(args)
     _check_out(args.out)
     try:

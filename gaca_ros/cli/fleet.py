@@ -13,12 +13,12 @@ import argparse
 import sys
 from pathlib import Path
 
-from gaca_ros.cli import UsageError
+from gaca_ros.cli import UsageError, require_ros
 from gaca_ros.cli.online import DEFAULTS, check_out_dir
 from gaca_ros.core.online.robot import OnlineSettings
 from gaca_ros.core.online.scenario import load_scenario
 from gaca_ros.lab.online_eval import OUTPUT_FILES
-from gaca_ros.ros.nodes.task_feeder import parse_cancels
+from gaca_ros.ros.protocol.fleet_params import parse_cancels
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -60,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
     from gaca_ros.ros.runner.spec import FleetError
 
     scenario = load_scenario(args.scenario)  # bad input: refused before anything runs
+    require_ros("gaca fleet")
     check_out_dir(args.out)
     try:
         cancels = tuple(parse_cancels(",".join(args.cancel)))

@@ -12,25 +12,29 @@ installed at the same version.
 
 from __future__ import annotations
 
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 #: Dask is imported only when it runs: the process pool stays the default and needs nothing.
 _INSTALL_HINT = "the dask executor needs the 'dask' and 'distributed' packages"
 
 
-def _work(task: tuple[dict[str, Any], tuple[str, ...], Any], settings: Any) -> list[Any]:
+#: One unit of work: a world dict, its labels, a known optimum.
+Unit = tuple[dict[str, Any], tuple[str, ...], Any]
+
+
+def _work(task: Unit, settings: Any, run: Callable[..., list[Any]]) -> list[Any]:
     """One unit of work on a Dask worker (top level, so it pickles by reference)."""
     from gaca_ros.core.world import world_from_dict
-    from gaca_ros.lab.experiment import run_world
 
     world, labels, known = task
-    return run_world(world_from_dict(world), labels, settings, known)
+    return run(world_from_dict(world), labels, settings, known)
 
 
-def dask_results(payload: Sequence[tuple[dict[str, Any], tuple[str, ...], Any]],
-                 settings: Any, *, jobs: int, scheduler: str | None = None
-                 ) -> Iterator[list[Any]]:
-    """Each unit's records as it finishes, computed on Dask.
+def dask_results(payload: Sequence[Unit], settings: Any, run: Callable[..., list[Any]], *,
+                 jobs: int, scheduler: str | None = None) -> Iterator[list[Any]]:
+    """Each unit's records as it finishes, computed on Dask by ``run`` (the experiment's
+    ``run_world``, a top-level function, so it pickles by reference; passed in so this
+    module does not import the experiment that imports it).
 
     Use inside ``contextlib.closing``: closing (or Ctrl-C) cancels what has not finished
     and, for a local cluster, stops its workers, so nothing keeps running behind the caller.
@@ -49,7 +53,7 @@ def dask_results(payload: Sequence[tuple[dict[str, Any], tuple[str, ...], Any]],
     futures = []
     try:
         shared = client.scatter(settings, broadcast=True)
-        futures = [client.submit(_work, task, shared, pure=False) for task in payload]
+        futures = [client.submit(_work, task, shared, run, pure=False) for task in payload]
         for future in as_completed(futures):
             yield future.result()
     finally:

@@ -142,7 +142,7 @@ def run_pending(work: Sequence[WorldTask], settings: RunSettings, jobs: int, *,
     if executor == "dask":
         from gaca_ros.lab.dask_executor import dask_results
 
-        yield from dask_results(payload, settings, jobs=jobs, scheduler=scheduler)
+        yield from dask_results(payload, settings, run_world, jobs=jobs, scheduler=scheduler)
         return
     if jobs <= 1 or len(work) <= 1:
         for world, labels, known in work:

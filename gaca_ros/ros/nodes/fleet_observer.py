@@ -39,7 +39,7 @@ from gaca_ros.ros.nodes import qos
 from gaca_ros.wire import fleet as wire
 from gaca_ros.ros.protocol.fleet_params import OBSERVER
 from gaca_ros.ros.nodes.fleet_robot import goal_task_id
-from gaca_ros.ros.nodes.robot import spin_until_shutdown as spin
+from gaca_ros.ros.runtime import spin_until_shutdown as spin
 from gaca_ros.ros.nodes.fleet_sim import parse_start
 
 #: Exit code when the deadline passed before every task was done.

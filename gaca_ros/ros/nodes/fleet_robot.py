@@ -1,6 +1,6 @@
 """The robot in fleet mode: a thin adapter around one :class:`OnlineRobot`.
 
-``ros2 run gaca_ros robot --ros-args -r __ns:=/robot_3 -p robot_id:=3 -p mode:=fleet``.
+``ros2 run gaca_ros fleet_robot --ros-args -r __ns:=/robot_3 -p robot_id:=3``.
 Following Nav2's multi-robot convention the robot lives in its namespace and uses relative
 names for its own topics (``pose`` in; ``gaca/route``, ``gaca/next_goal``, ``gaca/markers``
 out, frame ``map``) and the absolute fleet-wide topics of :mod:`gaca_ros.ros.protocol.topics` for
@@ -38,6 +38,7 @@ from gaca_ros.wire import fleet as wire
 from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT
 from gaca_ros.ros.protocol.gate import RoundGate
 from gaca_ros.ros.nodes.poses import pose_reader, pose_stamped, route_markers, route_path
+from gaca_ros.ros.runtime import spin_until_shutdown
 
 #: Fleet size the state topic's history is sized for (``qos.state``: four states per
 #: robot, 64 here). Each slot keeps the largest state it ever held, and states carry the
@@ -347,12 +348,10 @@ def make_fleet_robots(ids: Sequence[int], **node_kwargs: Any) -> list[FleetRobot
 
 
 def main(args: list[str] | None = None, robot_ids: Sequence[int] | None = None) -> None:
-    """Entry point; ``robot`` with ``mode:=fleet`` lands here after ``rclpy.init``, with the
-    ids its probe read."""
+    """Entry point of ``fleet_robot``; the old ``robot`` with ``mode:=fleet`` lands here after
+    ``rclpy.init``, with the ids its probe read."""
     if not rclpy.ok():
         rclpy.init(args=args)
-    from gaca_ros.ros.nodes.robot import spin_until_shutdown
-
     spin_until_shutdown(make_fleet_robots(requested_mode()[1] if robot_ids is None
                                           else robot_ids))
 

@@ -6,8 +6,8 @@ Point robots drive at the scenario's speed along the routes their fleet robots p
 ``time_scale`` simulated seconds per wall second, so every other node runs on
 ``use_sim_time``. A robot whose state has not been heard for ``stall_timeout`` holds still.
 
-With ``run_dir`` set the sim also owns the robot processes: it starts them (``robot`` with
-``mode:=fleet``; ``robots_per_process`` initial robots share one, a robot the scenario kills
+With ``run_dir`` set the sim also owns the robot processes: it starts them (``fleet_robot``;
+``robots_per_process`` initial robots share one, a robot the scenario kills
 or lets join has its own), writes ``robots.json`` (label -> pid) for tools that want to
 signal one, SIGKILLs a robot's process when told to (``/fleet/sim/control``, played by
 the feeder) and stops them all when it stops. A joining robot's process is started with the
@@ -48,7 +48,7 @@ from gaca_ros.ros.protocol.fleet_params import FLEET_SIM
 from gaca_ros.ros.protocol.motion import Body
 from gaca_ros.ros.nodes.poses import pose_stamped
 from gaca_ros.ros.nodes.fleet_robot import STATE_FLEET
-from gaca_ros.ros.nodes.robot import spin_until_shutdown as spin
+from gaca_ros.ros.runtime import spin_until_shutdown as spin
 from gaca_ros.wire.fleet import decode_state
 
 

@@ -28,7 +28,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from gaca_ros.ros.nodes import qos
-from gaca_ros.ros.nodes.robot import make_executor
+from gaca_ros.ros.runtime import make_executor
 
 #: Topic of the floor's messages, apart from the robots' states.
 FLOOR_TOPIC = "gaca/floor"

@@ -36,10 +36,6 @@ Fault injection is not part of this robot: test and experiment fleets start
 through :mod:`gaca_ros.ros.protocol.faults`; this robot refuses a world that asks for simulated
 loss (see ``docs/ros_reliability.md``).
 
-Robots spin on rclpy's events executor where available: every robot takes every other
-robot's state each round, and measured here it costs a sixth of the CPU per message of
-the default executor, which on a loaded machine is most of a round's latency.
-
 About 570 lines, on purpose in one module: receiving (echoes, signatures, early states,
 semantic checks), the allocation worker thread and publishing share one world run's state
 and locking; the rules themselves live in ``rounds``, ``trust``, ``core.state_checks`` and
@@ -60,7 +56,7 @@ from typing import Callable, Sequence
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
-from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import String
@@ -73,6 +69,7 @@ from gaca_ros.ros.nodes import qos
 from gaca_ros.ros.protocol.limits import WorkLimits
 from gaca_ros.ros.protocol.rejects import log_rejected
 from gaca_ros.ros.protocol.rounds import Outcome, RoundSync, RoundTiming, start_world
+from gaca_ros.ros.runtime import spin_until_shutdown
 from gaca_ros.service import ORACLE_LABEL
 from gaca_ros.wire.trust import Trust, TrustError, robot_identity
 
@@ -538,22 +535,15 @@ def _probe_parameter(name: str, **node_kwargs):
         probe.destroy_node()
 
 
-def make_executor(**kwargs) -> Executor:
-    """The events executor (see the module docstring), else the single-threaded one."""
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:
-        return SingleThreadedExecutor(**kwargs)
-    return EventsExecutor(**kwargs)
-
-
 def main(args: list[str] | None = None, node_class: type[RobotNode] = RobotNode) -> None:
     """Spin this process's robots until Ctrl-C or shutdown, then destroy them."""
     rclpy.init(args=args)
     from gaca_ros.ros.nodes import fleet_robot
 
     mode, ids = fleet_robot.requested_mode()
-    if mode == "fleet":  # -p mode:=fleet (docs/fleet_mode.md)
+    if mode == "fleet":  # the old spelling of ``ros2 run gaca_ros fleet_robot``
+        rclpy.logging.get_logger("robot").warning(
+            "mode:=fleet is deprecated: run the fleet_robot executable (docs/fleet_mode.md)")
         fleet_robot.main(robot_ids=ids)
         return
     try:
@@ -565,24 +555,6 @@ def main(args: list[str] | None = None, node_class: type[RobotNode] = RobotNode)
         rclpy.try_shutdown()
         raise
     spin_until_shutdown(nodes)
-
-
-def spin_until_shutdown(nodes: Sequence[Node]) -> None:
-    """Spin ``nodes`` on one executor until Ctrl-C or shutdown, then destroy them and shut
-    rclpy down whatever stopped the spin (the Jazzy idiom; every node process uses it)."""
-    try:
-        executor = make_executor()
-        for node in nodes:
-            executor.add_node(node)
-        # spin_once in a loop: the events executor's spin() dispatches nothing in rclpy 7.1.6
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.5)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        for node in nodes:
-            node.destroy_node()
-        rclpy.try_shutdown()
 
 
 if __name__ == "__main__":

@@ -26,8 +26,8 @@ from gaca_ros.core.online.scenario import Scenario, Task, load_scenario
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.wire import fleet as wire
-from gaca_ros.ros.protocol.fleet_params import FEEDER
-from gaca_ros.ros.nodes.robot import spin_until_shutdown as spin
+from gaca_ros.ros.protocol.fleet_params import FEEDER, parse_cancels
+from gaca_ros.ros.runtime import spin_until_shutdown as spin
 from gaca_ros.ros.nodes.fleet_sim import parse_start
 
 
@@ -38,24 +38,6 @@ class Entry:
     time: float
     topic: str
     text: str
-
-
-def parse_cancels(text: str) -> list[tuple[str, float]]:
-    """``t3@12.5,t7@40`` -> [(task, time), ...]; a bad entry is a ValueError naming it."""
-    out = []
-    for item in filter(None, (part.strip() for part in text.split(","))):
-        task, sep, when = item.rpartition("@")
-        try:
-            if not sep or not task:
-                raise ValueError(item)
-            moment = float(when)
-            if moment < 0:
-                raise ValueError(item)
-        except ValueError:
-            raise ValueError(f"cancel: expected TASK@TIME with TIME >= 0, got {item!r}") \
-                from None
-        out.append((task, moment))
-    return out
 
 
 def timeline(scenario: Scenario,

@@ -18,8 +18,6 @@ POSE_TYPES = ("pose_stamped", "odometry", "pose_with_covariance")
 _SECONDS = (1e-3, FLOAT_MAX)
 
 FLEET_ROBOT: tuple[Param, ...] = table("fleet_robot", {
-    "mode": Doc("'fleet': online allocation from poses and announced tasks (this node); "
-                "anything else runs the experiment robot."),
     "robot_id": Doc("This robot's id (unique in the fleet).", (0, INT_MAX)),
     "robot_ids": Doc("Run one robot per id in this process, each in its namespace "
                      "/robot_<id>, instead of robot_id alone.", array_of=int),
@@ -83,3 +81,21 @@ OBSERVER: tuple[Param, ...] = table("fleet_observer", {
     "deadline": Doc("Scenario time after which the run ends, done or not (0: none).",
                     (0.0, FLOAT_MAX)),
 })
+
+
+def parse_cancels(text: str) -> list[tuple[str, float]]:
+    """``t3@12.5,t7@40`` -> [(task, time), ...]; a bad entry is a ValueError naming it."""
+    out = []
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        task, sep, when = item.rpartition("@")
+        try:
+            if not sep or not task:
+                raise ValueError(item)
+            moment = float(when)
+            if moment < 0:
+                raise ValueError(item)
+        except ValueError:
+            raise ValueError(f"cancel: expected TASK@TIME with TIME >= 0, got {item!r}") \
+                from None
+        out.append((task, moment))
+    return out

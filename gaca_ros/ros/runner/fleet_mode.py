@@ -141,10 +141,10 @@ class FleetRun:
 
 
 def robot_spec(ids: Sequence[int], extra: Mapping[str, Any]) -> NodeSpec:
-    """The process of robots ``ids`` in fleet mode (``robot`` with ``mode:=fleet``)."""
-    values = {**extra, "mode": "fleet", "robot_ids": list(ids)}
+    """The ``fleet_robot`` process of robots ``ids``."""
+    values = {**extra, "robot_ids": list(ids)}
     label = f"robot_{ids[0]}" if len(ids) == 1 else f"robots_{ids[0]}-{ids[-1]}"
-    return NodeSpec("robot", label, {**params.merged(FLEET_ROBOT, values),
+    return NodeSpec("fleet_robot", label, {**params.merged(FLEET_ROBOT, values),
                                      "use_sim_time": True})
 
 

@@ -16,14 +16,11 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Callable, Mapping, Sequence, TextIO
+from typing import IO, Callable, Mapping, Protocol, Sequence, TextIO
 
 import yaml
 
 from gaca_ros.ros.runner.spec import FleetError, NodeSpec
-
-if TYPE_CHECKING:
-    from gaca_ros.ros.runner.netns import Isolation
 
 #: Seconds each teardown step (SIGINT, SIGTERM) waits before the next, harsher one.
 GRACE = (5.0, 3.0)
@@ -35,6 +32,14 @@ def _die_with_parent(parent: int) -> None:
     ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     if os.getppid() != parent:  # the parent died before prctl took effect
         os._exit(1)
+
+
+class Host(Protocol):
+    """Where a process runs (``netns.Isolation``, a LAN host): the command that starts
+    ``argv`` there and the descriptors it must inherit. A protocol, so this module does not
+    import ``netns``, which builds on it."""
+
+    def command(self, argv: Sequence[str]) -> tuple[list[str], tuple[int, ...]]: ...
 
 
 @dataclass
@@ -68,7 +73,7 @@ def write_params_file(spec: NodeSpec, path: Path) -> Path:
 
 
 def start_node(spec: NodeSpec, *, run_dir: Path, env: Mapping[str, str],
-               isolation_: Isolation) -> FleetProcess:
+               isolation_: Host) -> FleetProcess:
     """Start one node process in its own process group; output goes to a log file."""
     params_file = write_params_file(spec, run_dir / f"{spec.label}.params.yaml")
     argv = [sys.executable, "-m", spec.module, "--ros-args", "--params-file", str(params_file)]
@@ -146,7 +151,7 @@ class Supervisor:
 
     def __init__(self, specs: Sequence[NodeSpec], processes: list[FleetProcess], *,
                  run_dir: Path, env: Mapping[str, str],
-                 placement: Callable[[NodeSpec], Isolation]) -> None:
+                 placement: Callable[[NodeSpec], Host]) -> None:
         self.processes = processes
         self.killed: list[str] = []
         self.restarted: list[str] = []

@@ -1,0 +1,43 @@
+"""What every node process shares: the executor it spins on and spinning until shutdown.
+
+Nodes spin on rclpy's events executor where available: every robot takes every other
+robot's state each round, and measured here it costs a sixth of the CPU per message of
+the default executor, which on a loaded machine is most of a round's latency. A small
+module of its own, so no node has to import another node to start (ros2/demos keep the same
+split between nodes and their shared helpers).
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import rclpy
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+
+
+def make_executor(**kwargs) -> Executor:
+    """The events executor (see the module docstring), else the single-threaded one."""
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        return SingleThreadedExecutor(**kwargs)
+    return EventsExecutor(**kwargs)
+
+
+def spin_until_shutdown(nodes: Sequence[Node]) -> None:
+    """Spin ``nodes`` on one executor until Ctrl-C or shutdown, then destroy them and shut
+    rclpy down whatever stopped the spin (the Jazzy idiom; every node process uses it)."""
+    try:
+        executor = make_executor()
+        for node in nodes:
+            executor.add_node(node)
+        # spin_once in a loop: the events executor's spin() dispatches nothing in rclpy 7.1.6
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.5)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        for node in nodes:
+            node.destroy_node()
+        rclpy.try_shutdown()
