@@ -17,14 +17,13 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Callable, NamedTuple, Sequence
 
-from gaca_ros.core.algorithms import ALGORITHMS
+from gaca_ros.core.algorithms import descriptor, registry
 from gaca_ros.core.cbba.agent import SCORES as CBBA_SCORES
 from gaca_ros.core.simulator import RunResult, check_probability, simulate
 from gaca_ros.core.topology import check_topology
 from gaca_ros.core.world import World, make_world
+from gaca_ros.oracle.solvers import SOLVERS
 
-#: Exact MILP solvers the oracle can use.
-SOLVERS = ("cbc", "highs")
 #: Label (and algorithm name) of the exact MILP oracle, which supplies every world's optimum.
 ORACLE_LABEL = "milp"
 #: Label suffix of runs followed by the decentralized exchange phase.
@@ -137,7 +136,7 @@ def algorithm_label(algorithm: str, refine: bool = False, cbba_score: str | None
     """
     if algorithm in CENTRALIZED:
         return algorithm
-    base = f"cbba-{cbba_score or CBBA_SCORES[0]}" if algorithm == "cbba" else algorithm
+    base = descriptor(algorithm).label(cbba_score) if algorithm in registry() else algorithm
     return base + (EXCHANGE_SUFFIX if exchange else "") + (REFINE_SUFFIX if refine else "")
 
 
@@ -153,27 +152,45 @@ def parse_label(label: str) -> LabelParts:
         base, refine = base[: -len(REFINE_SUFFIX)], True
     if base.endswith(EXCHANGE_SUFFIX):
         base, exchange = base[: -len(EXCHANGE_SUFFIX)], True
-    algorithm, _, score = base.partition("-")
-    if algorithm == "cbba" and (not score or score in CBBA_SCORES):
-        return LabelParts(algorithm, refine, score or None, exchange)
-    if not score and algorithm in ALGORITHMS:
-        return LabelParts(algorithm, refine, None, exchange)
+    algorithm, _, variant = base.partition("-")
+    spec = registry().get(algorithm)
+    if spec is not None and (not variant or variant in spec.variants):
+        return LabelParts(algorithm, refine, variant or None, exchange)
     if label in CENTRALIZED:
         return LabelParts(label)
-    known = [*ALGORITHMS, *(f"cbba-{s}" for s in CBBA_SCORES), *CENTRALIZED]
+    known = [*registry(), *(spec.label(v) for spec in registry().values() for v in spec.variants),
+             *CENTRALIZED]
     raise InputError(f"unknown algorithm label '{label}'; choose from {', '.join(known)} "
                      f"(decentralized ones take {EXCHANGE_SUFFIX} and then {REFINE_SUFFIX})")
 
 
 def label_settings(label: str, settings: RunSettings) -> tuple[str, RunSettings]:
-    """The algorithm of ``label`` and ``settings`` as the label asks for them.
+    """The algorithm of ``label`` and ``settings`` with what the label adds to them.
 
-    The label wins over the settings for what it names (refine, exchange, CBBA score);
-    a bare ``cbba`` takes the settings' score.
+    A suffix turns its step on and a CBBA score replaces the settings' one; a step the
+    settings turn on stays on (so ``label_settings(l, s)`` runs :func:`resolve_label`'s
+    label). A centralized label runs without the decentralized steps.
     """
     parts = parse_label(label)
-    return parts.algorithm, settings.with_(refine=parts.refine, exchange=parts.exchange,
-                                           cbba_score=parts.score or settings.cbba_score)
+    if parts.algorithm in CENTRALIZED:
+        return parts.algorithm, settings.with_(refine=False, exchange=False)
+    variant = descriptor(parts.algorithm).variant
+    chosen = {variant: parts.score} if variant and parts.score else {}
+    return parts.algorithm, settings.with_(refine=parts.refine or settings.refine,
+                                           exchange=parts.exchange or settings.exchange,
+                                           **chosen)
+
+
+def run_label(algorithm: str, settings: RunSettings) -> str:
+    """The label records and plots give ``algorithm`` run under ``settings``."""
+    return algorithm_label(algorithm, settings.refine, _variant(algorithm, settings),
+                           settings.exchange)
+
+
+def _variant(algorithm: str, settings: RunSettings) -> str | None:
+    """The settings' value of the field ``algorithm``'s label names, if it has one."""
+    spec = registry().get(algorithm)
+    return getattr(settings, spec.variant) if spec is not None and spec.variant else None
 
 
 def resolve_label(text: str, settings: RunSettings) -> str:
@@ -182,44 +199,63 @@ def resolve_label(text: str, settings: RunSettings) -> str:
     takes ``--cbba-score``."""
     parts = parse_label(text)
     return algorithm_label(parts.algorithm, parts.refine or settings.refine,
-                           parts.score or settings.cbba_score,
+                           parts.score or _variant(parts.algorithm, settings),
                            parts.exchange or settings.exchange)
 
 
 # -- running ----------------------------------------------------------------------------------
 
 def algorithm_options(algorithm: str, settings: RunSettings) -> dict[str, Any]:
-    """Keyword options of ``make_allocator`` for ``algorithm`` under ``settings``.
+    """Keyword options of ``make_allocator`` for ``algorithm`` under ``settings``: those its
+    descriptor reads from the settings.
 
     ``exchange`` is passed only when set (``core.exchange`` wraps any registered allocator),
     so the options of a run without it are what they always were.
     """
-    options: dict[str, Any] = {"score": settings.cbba_score} if algorithm == "cbba" else {}
+    options = descriptor(algorithm).settings_options(settings)
     if settings.exchange:
         options["exchange"] = True
     return options
 
 
-def solve_world(world: World, label: str, settings: RunSettings) -> RunResult:
-    """Allocate ``world`` as ``label`` says, under ``settings`` (see :func:`label_settings`).
+def solve(world: World, algorithm: str = "gaca",
+          settings: RunSettings = RunSettings()) -> RunResult:
+    """Allocate ``world`` with ``algorithm`` under ``settings``: the library's entry point.
 
-    Centralized solvers get the whole world; decentralized allocators run in the in-process
-    simulator with the settings' topology, loss, delay and round cap.
+    ``algorithm`` is a decentralized allocator (``gaca``, ``cbba``) or a centralized solver
+    (``milp``, ``pyvrp``); every option is a field of ``settings``, and
+    :func:`run_label` names the run. Centralized solvers get the whole world; decentralized
+    allocators run in the in-process simulator with the settings' topology, loss, delay
+    and round cap. Raises :class:`InputError` naming what is wrong with the request.
     """
-    algorithm, settings = label_settings(label, settings)
+    if algorithm in CENTRALIZED:
+        if settings.refine or settings.exchange:
+            raise InputError(f"algorithm: {algorithm} is a centralized solver; refine and "
+                             "exchange are for decentralized allocators")
+    elif algorithm not in registry():
+        raise InputError(f"algorithm: unknown '{algorithm}'; choose from "
+                         f"{', '.join((*registry(), *CENTRALIZED))} (options such as refine "
+                         "or a CBBA score are RunSettings fields)")
     if algorithm in CENTRALIZED:
         return CENTRALIZED[algorithm](world, settings)
     result = simulate(world, algorithm, options=algorithm_options(algorithm, settings),
                       topology=settings.topology, loss=settings.loss, seed=settings.seed,
                       max_rounds=settings.max_rounds, refine=settings.refine,
                       delay=settings.delay)
-    if algorithm == "cbba":
-        result.extra["cbba_score"] = settings.cbba_score
+    result.extra.update((name, getattr(settings, name))
+                        for name in descriptor(algorithm).options.values())
     if settings.exchange:
         result.extra["exchange"] = True
     if settings.delay > 0.0:
         result.extra["delay"] = settings.delay
     return result
+
+
+def solve_world(world: World, label: str, settings: RunSettings) -> RunResult:
+    """Allocate ``world`` as a record ``label`` says (the command line's and the records'
+    spelling), under ``settings`` as :func:`label_settings` completes them."""
+    algorithm, settings = label_settings(label, settings)
+    return solve(world, algorithm, settings)
 
 
 def preflight(labels: Sequence[str], settings: RunSettings) -> None:

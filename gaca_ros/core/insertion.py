@@ -23,6 +23,22 @@ def insertion_detours(reach: np.ndarray, onward: np.ndarray, legs: np.ndarray) -
     return reach + (onward - legs[:, None])
 
 
+def slot_costs(nodes: np.ndarray, before: np.ndarray, after: np.ndarray, n_agents: int,
+               heads: np.ndarray, tails: np.ndarray) -> np.ndarray:
+    """``(slots, blocks)``: extra length of putting each block ``heads[c] .. tails[c]`` (its
+    inside excluded) between ``before[s]`` and ``after[s]`` (``-1``: the open end).
+
+    ``nodes`` holds the distance from every path node (agent start ``a`` is row ``a``, task
+    ``t`` row ``n_agents + t``) to every task; a single task is a block with ``heads ==
+    tails``. The exchange phase prices its moves and the oracle's heuristic its insertions
+    with it."""
+    inner = after >= 0
+    nxt = np.where(inner, after, 0)
+    onward = np.where(inner[:, None], nodes[n_agents + tails][:, nxt].T, 0.0)
+    legs = np.where(inner, nodes[before, nxt], 0.0)
+    return insertion_detours(nodes[before][:, heads], onward, legs)
+
+
 def insertion_geometry(
     start_to_task: np.ndarray,
     task_dist: np.ndarray,

@@ -6,17 +6,18 @@ state that passes the schema but not these checks would make an allocator index 
 range or decode routes that do not exist, so a receiver drops it (counted, logged) instead:
 a bad neighbour is never a reason to give up a world.
 
-Checks per algorithm, registered by name like ``core.algorithms``; an algorithm with no
-entry gets the shape check alone.
+Each algorithm's descriptor (``core.algorithms``) names its check; an algorithm without
+one gets the shape check alone.
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from gaca_ros.core.algorithms import registry
 from gaca_ros.core.interface import AgentState, validate_state_shape
 
 
@@ -144,12 +145,6 @@ def check_cbba_state(state: AgentState, n_agents: int, n_tasks: int) -> None:
     _timestamps(state.s)
 
 
-_CHECKS: dict[str, Callable[[AgentState, int, int], None]] = {
-    "gaca": check_gaca_state,
-    "cbba": check_cbba_state,
-}
-
-
 def check_state(state: AgentState, n_agents: int, n_tasks: int) -> None:
     """Raise :class:`StateError` unless ``state`` means something in an
     ``n_agents`` x ``n_tasks`` world (shapes first, then the algorithm's own rules)."""
@@ -157,7 +152,8 @@ def check_state(state: AgentState, n_agents: int, n_tasks: int) -> None:
         validate_state_shape(state, n_agents, n_tasks)
     except ValueError as exc:
         raise StateError(str(exc)) from None
-    check = _CHECKS.get(state.algorithm)
+    spec = registry().get(state.algorithm)
+    check = spec.state_check if spec is not None else None
     if check is not None:
         try:
             check(state, n_agents, n_tasks)
