@@ -187,3 +187,26 @@ def test_ros_commands_say_they_need_rclpy(tmp_path: Path) -> None:
         assert done.returncode == 2, (args, done.stderr)
         assert "needs ROS 2 Jazzy rclpy" in done.stderr and "Traceback" not in done.stderr
     assert not any(p.name in {"demo", "r.jsonl", "run"} for p in tmp_path.iterdir())
+
+
+def test_every_algorithm_is_a_package_with_a_descriptor_and_a_payload_schema() -> None:
+    """Adding an algorithm is one package of ``core`` (with its ``algorithm`` module) and
+    one payload schema: the registry, the codec and the receivers' checks find both."""
+    from gaca_ros.core.algorithms import ALGORITHMS, registry
+    from gaca_ros.wire.codec import default_codec
+
+    found = {p.parent.name for p in (PACKAGE / "core").glob("*/algorithm.py")}
+    assert set(registry()) == found == set(ALGORITHMS) >= {"gaca", "cbba"}
+    assert ALGORITHMS[0] == "gaca"  # the paper's algorithm is listed first
+    schemas = ROOT / "msg_schemas"
+    for spec in registry().values():
+        assert (schemas / spec.payload_schema).is_file(), spec.name
+        assert spec.state_check is not None
+    assert set(default_codec().payload_algorithms) == set(registry())
+
+
+def test_module_docstrings_say_what_and_why_in_at_most_15_lines() -> None:
+    long = {name: len(doc.splitlines()) for name, path in MODULES.items()
+            if (doc := ast.get_docstring(ast.parse(path.read_text(encoding="utf-8")),
+                                         clean=False)) and len(doc.splitlines()) > 15}
+    assert long == {}  # the rest goes to docs/ (docs/modules.md) or commit bodies

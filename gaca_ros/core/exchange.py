@@ -8,39 +8,7 @@ the :class:`~gaca_ros.core.interface.Allocator` interface (:class:`ExchangeAgent
 
 Protocol, in iterations like GACA's:
 
-0. Every state carries its sender's own route (an *announcement*, stamped with the
-   sender's round), and relays the announcements of agents a neighbour cannot hear
-   directly. Once the inner allocator has converged and a robot holds a route from every
-   participant, the routes are ``X_0``; its digest names it.
-1. Iteration ``k``: every participant proposes at most one move between its own route and
-   one other route of ``X_{k-1}`` (:func:`propose`: relocate a segment of 1-3 tasks either
-   way, swap two tasks, exchange route tails; each priced by both routes' true lengths,
-   then both routes reordered by :func:`~gaca_ros.core.refine.refine_route`). A proposal
-   names the iteration and the digest of ``X_{k-1}`` it applies to and carries the two new
-   routes; it travels in the states like an announcement (own proposals of this and the
-   previous iteration always, others' where a neighbour cannot hear them directly).
-2. A robot holding the iteration-``k`` proposal (or "none") of every participant commits
-   :func:`resolve`: valid proposals (the two new routes are exactly the two old routes'
-   tasks, and the total strictly shrinks) by decreasing saving, ties to the lower
-   proposer; a proposal touching a route an accepted one already touched loses. That is a
-   deterministic function of ``X_{k-1}`` and the set of proposals, so every robot commits
-   the same ``X_k``: the allocation never forks, whatever the topology or message loss, and
-   each accepted move keeps every task in exactly one route.
-3. An iteration that accepts nothing ends the phase. Every accepted move shortens the total
-   by more than :data:`EPS`, so the phase terminates.
-
-A robot whose inner allocator is not converged (yet, or again after a fault) is outside the
-phase and reports the inner allocator's route. An announcement that changes (a late or
-re-converged allocation) changes ``X_0`` and restarts the phase from it, on every robot that
-hears of it, so robots that finish on an outdated ``X_0`` are caught up before the run can
-end (the robot with the newer route is not done until everyone agrees with it). Announced
-routes that do not partition the tasks (the inner allocators disagree) end the phase at
-once with the inner routes. A restarted robot (a fresh instance, stamps from 1) is not
-supported by the phase: its announcements look old; run the phase on fault-free teams.
-
-One module of ~570 lines on purpose: the move pricing and the commit rule it is checked by
-are one protocol; every robot must price and resolve a move identically, and keeping both
-side by side is what makes that reviewable.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.core.exchange``.
 """
 
 from __future__ import annotations
@@ -53,7 +21,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from gaca_ros.core.insertion import insertion_detours
+from gaca_ros.core.insertion import slot_costs
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator
 from gaca_ros.core.refine import refine_route
 from gaca_ros.core.topology import Adjacency, world_adjacency
@@ -118,17 +86,6 @@ def _path(world: World, agent: int, route: Sequence[int]) -> tuple[np.ndarray, n
     return np.concatenate(([agent], world.n_agents + tasks)).astype(np.intp), tasks
 
 
-def _slot_costs(nodes: np.ndarray, before: np.ndarray, after: np.ndarray, n_agents: int,
-                heads: np.ndarray, tails: np.ndarray) -> np.ndarray:
-    """``(slots, blocks)``: extra length of putting each block ``heads[c] .. tails[c]`` (its
-    inside excluded) between ``before[s]`` and ``after[s]`` (``-1``: the open end)."""
-    inner = after >= 0
-    nxt = np.where(inner, after, 0)
-    onward = np.where(inner[:, None], nodes[n_agents + tails][:, nxt].T, 0.0)
-    legs = np.where(inner, nodes[before, nxt], 0.0)
-    return insertion_detours(nodes[before][:, heads], onward, legs)
-
-
 def _removal_savings(nodes: np.ndarray, before: np.ndarray, tasks: np.ndarray, n_agents: int,
                      first: np.ndarray, last: np.ndarray) -> np.ndarray:
     """Length saved by cutting positions ``first[c] .. last[c]`` out of a path (the inside
@@ -159,7 +116,7 @@ def _relocations(world: World, a: int, ra: tuple[int, ...], b: int,
     heads = np.concatenate((tasks_a[first_a], tasks_a[last_a]))
     tails = np.concatenate((tasks_a[last_a], tasks_a[first_a]))
     after_b = np.append(tasks_b, -1)
-    delta = _slot_costs(nodes, before_b, after_b, n, heads, tails) - np.tile(saving, 2)
+    delta = slot_costs(nodes, before_b, after_b, n, heads, tails) - np.tile(saving, 2)
     slot, col = np.unravel_index(int(np.argmin(delta)), delta.shape)
     best = float(delta[slot, col])
     c = col % first_a.size
@@ -176,7 +133,7 @@ def _best_insertion(world: World, agent: int, route: tuple[int, ...],
     """Least extra length of inserting each of ``tasks`` into ``route``, and where."""
     nodes = _nodes(world)
     before, path = _path(world, agent, route)
-    cost = _slot_costs(nodes, before, np.append(path, -1), world.n_agents, tasks, tasks)
+    cost = slot_costs(nodes, before, np.append(path, -1), world.n_agents, tasks, tasks)
     where = np.argmin(cost, axis=0)
     return cost[where, np.arange(tasks.size)], where
 

@@ -12,10 +12,7 @@ keeps the last line of each key, see ``records.latest``), so a coordinator kille
 leaves every finished job on disk. Jobs run one after another; the oracle works on earlier
 worlds meanwhile, so it never holds the robots up.
 
-A robot that dies is not waited for: a job closes once every agent has either reported or
-is named lost by a robot that did (it was silent for that robot's ``dropout_timeout`` when
-the robot stopped), and the record names the lost robots in ``extra["lost"]`` as the
-simulator's does.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.lab.campaign``.
 """
 
 from __future__ import annotations

@@ -9,20 +9,7 @@ measure how much slower they are.
 
 The pipeline, each step there because it was measured to pay off on the paper's worlds:
 
-1. a cheapest-insertion + local-search allocation, the first incumbent and warm start;
-2. one LP relaxation whose duals prove which arcs no allocation cheaper than the incumbent
-   can use (reduced-cost fixing done once, outside the solver); the master keeps the rest;
-3. the master (degree and 2-cycle rows) solved, every task-only cycle of the solution cut,
-   re-solved, each time warm-started from the best feasible allocation so far.
-
-``optimal`` is True only when the solver proved the final, cycle-free master optimal. PuLP
-reports ``status`` "Optimal" for CBC runs stopped by the time limit, so only ``sol_status``
-is trusted. A master proved optimal is a lower bound whatever cuts it lacks, as is the LP's
-dual bound; the reported gap is measured against the best such bound.
-
-One module (about 500 lines) on purpose: the three steps share the private arc, model and
-outcome types and are only meaningful together; the route polish it shares with refinement
-is ``core.refine.two_opt``.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.oracle.milp``.
 """
 
 from __future__ import annotations
@@ -40,12 +27,12 @@ import numpy as np
 import pulp
 from pulp.apis.coin_api import COIN_CMD, PULP_CBC_CMD
 
-from gaca_ros.core.insertion import insertion_detours
+from gaca_ros.core.insertion import slot_costs
 from gaca_ros.core.refine import two_opt
 from gaca_ros.core.simulator import RunResult
 from gaca_ros.core.world import World
+from gaca_ros.oracle.solvers import SOLVERS
 
-SOLVERS = ("cbc", "highs")
 FORMULATIONS = ("dfj", "mtz")
 
 #: Relative MIP gap passed to the solvers: zero, so "optimal" means optimal.
@@ -498,16 +485,6 @@ def _slots(routes: Sequence[Sequence[int]],
     return where, np.array(before, dtype=np.intp), np.array(after, dtype=np.intp)
 
 
-def _insertion_costs(cost: np.ndarray, n_agents: int, before: np.ndarray, after: np.ndarray,
-                     tasks: np.ndarray) -> np.ndarray:
-    """``(slots, tasks)`` extra length of putting each task into each slot."""
-    inner = after >= 0
-    nxt = np.where(inner, after, 0)
-    onward = np.where(inner[:, None], cost[n_agents + tasks][:, nxt].T, 0.0)
-    return insertion_detours(cost[before][:, tasks], onward,
-                             np.where(inner, cost[before, nxt], 0.0))
-
-
 def _insert(world: World, cost: np.ndarray, routes: Sequence[Sequence[int]],
             tasks: Sequence[int]) -> list[list[int]]:
     """Global cheapest insertion of ``tasks`` into copies of ``routes``."""
@@ -515,7 +492,8 @@ def _insert(world: World, cost: np.ndarray, routes: Sequence[Sequence[int]],
     todo = list(tasks)
     while todo:
         where, before, after = _slots(grown, world.n_agents)
-        extra = _insertion_costs(cost, world.n_agents, before, after, np.asarray(todo))
+        pending = np.asarray(todo)
+        extra = slot_costs(cost, before, after, world.n_agents, pending, pending)
         slot, k = np.unravel_index(np.argmin(extra), extra.shape)
         r, pos = where[slot]
         grown[r].insert(pos, todo.pop(k))
@@ -555,7 +533,8 @@ def _relocate_pass(world: World, cost: np.ndarray, routes: list[list[int]],
             saving += cost[n_agents + task, nxt] - cost[prev, nxt]
         routes[r].pop(pos)
         where, before, after = _slots(routes, n_agents)
-        extra = _insertion_costs(cost, n_agents, before, after, np.array([task]))[:, 0]
+        one = np.array([task])
+        extra = slot_costs(cost, before, after, n_agents, one, one)[:, 0]
         best = int(np.argmin(extra))
         if extra[best] < saving - _IMPROVE_EPS:
             r, pos = where[best]

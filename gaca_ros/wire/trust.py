@@ -11,26 +11,7 @@ identity not on the roster, or sealed by someone who may not say what it says.
 Two seals, both a short ASCII header line followed by the message's JSON text untouched (the
 receiver splits off the line and hands the rest to the codec, which parses it once)::
 
-    gaca/sig1 coordinator <Ed25519 signature, base64>\n{"world_id": ...}
-    gaca/mac1 robot/3 0=<tag> 1=<tag> 2=<tag> 4=<tag>\n{"kind": "state", ...}
-
-* ``sig1``: an Ed25519 signature over a domain tag, the signer's identity and the body
-  bytes; anyone with the roster can check it. Worlds, results, oracle traffic.
-* ``mac1`` (an authenticator vector, as in PBFT): one 96-bit keyed-BLAKE2b tag per
-  receiving robot over a domain tag, the sender, that receiver and the body's SHA-256 digest,
-  keyed with the pair's key (X25519 between the two robots' exchange keys, through HKDF with
-  both identities in the info). The body is hashed once and each receiver checks its own
-  tag only, about a tenth of an Ed25519 verification; but only the two robots of a pair can
-  check a tag, and a sender can give some receivers a bad tag (see ``docs/trust.md``).
-  Robots' states, the one all-to-all message of every round; with a version-1 keystore
-  (no exchange keys) they are signed instead.
-
-Every body names its world (or epoch) and round, so a captured message replayed into
-another world or round no longer fits where it lands, and the receiver's binding rule
-(:func:`may_send`) ties the body's own ``sender`` to the sealing identity: a state under
-robot 2's id passes only when robot 2 sealed it. On a full ROS install SROS 2 adds
-DDS-level encryption and access control beneath this; this layer still gives per-message
-sender identity, which DDS permissions (per participant) do not.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.wire.trust``.
 """
 
 from __future__ import annotations

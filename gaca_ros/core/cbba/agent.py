@@ -9,35 +9,7 @@ timestamps are merged once, after all of them: the synchronous form of the conse
 
 Two scores are offered (``score=``):
 
-``"minsum"``
-    The bid is the negative increase in open-path length when the task is inserted at its
-    best position in the agent's path, so CBBA maximises what the min-sum objective
-    minimises. That is the fair baseline for total travel distance.
-``"discounted"``
-    Choi et al.'s time-discounted reward ``sum_j task_value * lam ** t_j`` over the path
-    (``t_j`` the arrival time at speed ``speed``); the bid is the marginal gain of insertion.
-    Bids are sent as the natural logarithm of that gain: a monotone transform, so every
-    comparison CBBA makes is unchanged, but the value stays finite and distinct at any
-    distance where ``lam ** t`` itself underflows or flattens to rounding noise.
-
-Both scores grow paths by insertion, which is not diminishing-marginal-gain (DMG): a new
-task can split an edge and make a later insertion cheaper. Every new bid is therefore capped
-by the previous bid in the bundle ("bid warping"), without which CBBA need not converge.
-
-Time is the round index, never the wall clock, so a world gives the same allocation in the
-in-process simulator and over ROS. Ties between equal bids go to the lower agent index.
-
-Robot dropout (beyond Choi et al., the usual extension): the timestamps ``s`` already say
-how old an agent's news of every other agent is. News of ``m`` older than ``lost_after``
-rounds means ``m`` is gone: the agent resets every task ``m`` holds, ignores claims naming
-``m`` in consensus, no longer waits for ``m`` to count a round as complete, and rebids.
-Fresh news of ``m`` (a restart, a healed link) lets it back in. A restarted agent, which
-starts from round 1, takes over the round clock of the first neighbour it hears, so its
-timestamps stay comparable with everyone else's.
-
-One module of ~550 lines on purpose: bundle building, Table 1 consensus and dropout
-handling share the agent's lists and must change together; split, each part would reach
-into the others' state.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.core.cbba.agent``.
 """
 
 from __future__ import annotations

@@ -8,44 +8,7 @@ it holds the iteration-``k`` proposal of every agent. Because Phase 2 is a deter
 function of ``C_{k-1}`` and that set of proposals, every agent commits the very same
 ``C_k``: the allocation never forks, whatever the topology or message loss.
 
-On a fully connected, lossless network one round delivers every proposal, so rounds and
-iterations coincide, as in the paper. Otherwise proposals travel further inside the
-states (``payload["relay"]``, see below): on a multi-hop graph an iteration takes as many
-rounds as proposals need to cross it, and a lost message costs a round, not correctness.
-The timestamp list ``s`` records, per agent, the latest iteration whose proposal this
-agent holds, which is what tells stale information from fresh.
-
-What a state carries
---------------------
-``z, o, y``: the paper's lists after this agent's own Phase 1 (its proposal).
-``payload``: ``iteration`` (``k``), ``digest`` (of ``C_{k-1}``), ``undo`` (the tasks the
-proposal changed with their committed values, so a receiver recovers both the proposal and
-``C_{k-1}`` from one message), ``relay`` (other agents' proposals a neighbour may lack),
-``need`` (agents beyond the neighbourhood whose iteration-``k`` proposal this agent
-still lacked after the last round; neighbours answer from what they hold). Every state also
-relays its sender's own previous proposal, so a receiver that lost a direct message catches
-up from the sender's next state.
-
-Convergence: iteration ``k`` in which no agent proposed anything; every agent sees the
-same empty set of proposals, so they all stop at the same iteration (paper: "no agent
-proposes a new action and all senders agree").
-
-Faults (beyond the paper)
--------------------------
-* A live agent whose iteration-``k`` proposal stays missing for ``lost_after`` rounds is
-  declared lost with a *tombstone* proposal on its behalf, relayed like any proposal.
-  Committing it returns the agent's route to the pool and drops it from ``live``. A real
-  proposal, if anyone still holds one, wins over a tombstone.
-* An agent heard from while not live asks to rejoin: the next proposals of the agents that
-  hear it carry ``joins``, and committing those makes it live again. A converged agent
-  wakes up for that (a neighbour's state one iteration ahead wakes it too).
-* An agent that hears a neighbour already at a later iteration adopts that neighbour's
-  committed lists (``live`` and the lists travel in every state): a robot that starts late
-  or restarts catches up this way, a lagging one skips waiting for relays, and after a
-  healed network partition the side that got further absorbs the other.
-* Two agents at the same iteration with different digests (possible only after a fault,
-  e.g. a tombstone racing a late proposal, or a healed network partition) converge on the
-  lists with the smaller digest, so forks heal deterministically.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.core.gaca.agent``.
 """
 
 from __future__ import annotations

@@ -7,14 +7,7 @@ relative to the receiver's committed lists:
 * prerequisite set ``R_k``: tasks with ``z_k = k`` the receiver already gives to ``k``;
 * donation set ``D_k``: tasks ``k`` lists as unassigned under another identifier.
 
-Two senders conflict by claim (``C_a & C_b``), prerequisite (``C_a & R_b`` or vice versa),
-donation (one donates a task of a group the other claims from) or ordering (both change
-the same group and disagree on some of its ``(z, o)`` entries). Components of the
-conflict graph are resolved independently; each component's winner is the active
-claimant with the lowest total allocation cost ``Phi``.
-
-A sender's lists differ from the receiver's base only where its proposal changed them, so
-proposals are handled as *deltas* (changed tasks and their new values) throughout.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.core.gaca.consensus``.
 """
 
 from __future__ import annotations

@@ -9,21 +9,7 @@ on bad input.
 
 Around the campaign this node keeps to the fleet it finds on the graph:
 
-* it starts once it sees the robots and the oracle *by node identity* (``robot_<id>`` and
-  ``gaca_oracle`` in its namespace, :func:`fleet_roles`), not by a subscriber count that
-  any monitor would add to; an oracle that appears later (or again) is sent every world
-  still waiting for an optimum on ``gaca/oracle_request``;
-* it warns about another coordinator or world publisher on its bus, and takes turns with
-  its worlds (:class:`gaca_ros.lab.campaign.Traffic`): a job another coordinator's world
-  superseded on the robots is run again, never recorded as a robot timeout;
-* with a keystore (``keystore`` parameter or ``$GACA_KEYSTORE``, ``gaca_ros.wire.trust``) it
-  signs its worlds and requests as ``coordinator`` and drops, counts (``unauthenticated``
-  in the summary) and logs every result not signed by ``robot/<robot>`` and every answer
-  not signed by ``oracle``.
-
-About 450 lines: readiness by node identity and taking turns with another coordinator need
-the ROS graph, so they stay here; what they decide with is pure (``campaign.Campaign``,
-``campaign.Traffic``), tested without ROS.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.nodes.coordinator``.
 """
 
 from __future__ import annotations

@@ -6,17 +6,7 @@ Point robots drive at the scenario's speed along the routes their fleet robots p
 ``time_scale`` simulated seconds per wall second, so every other node runs on
 ``use_sim_time``. A robot whose state has not been heard for ``stall_timeout`` holds still.
 
-With ``run_dir`` set the sim also owns the robot processes: it starts them (``fleet_robot``;
-``robots_per_process`` initial robots share one, a robot the scenario kills
-or lets join has its own), writes ``robots.json`` (label -> pid) for tools that want to
-signal one, SIGKILLs a robot's process when told to (``/fleet/sim/control``, played by
-the feeder) and stops them all when it stops. A joining robot's process is started with the
-others and gets its first pose at the join time: until then it is a robot that is on but
-not localised, which sends nothing and bids for nothing.
-
-The scenario starts once every initial robot has been heard on the state topic: the sim
-then latches its start time on ``/fleet/sim/start``, which the feeder and the observer
-count scenario time from.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.nodes.fleet_sim``.
 """
 
 from __future__ import annotations

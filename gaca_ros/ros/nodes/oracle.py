@@ -11,12 +11,7 @@ while CBC works; the process lowers its own priority (``nice``) so solving yield
 to the robots it shares the machine with. A world whose model is too large to build within
 the limits is answered at once, ``optimal: false`` with the reason (``oracle.milp``).
 
-Worlds are answered by content, not by name: a world whose agents, tasks and graph the
-oracle has solved before (another algorithm of the campaign, or a later campaign reusing
-the world names) is answered from a bounded memory (``answer_memory`` worlds, least
-recently used out), and every answer carries the requester's own world id and name, which
-is what the coordinator matches it by. A re-delivery of a world id already answered or
-queued is ignored.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.nodes.oracle``.
 """
 
 from __future__ import annotations

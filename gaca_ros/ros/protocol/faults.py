@@ -7,13 +7,7 @@ A production robot (``robot``) has none of this. The ``fault_robot`` executable
 asks for (``loss``/``seed``), so a lossy ROS run drops the very messages the in-process
 simulator drops. Pure Python, so the hooks are tested without ROS.
 
-* ``loss``: each received state is dropped with this probability (counted ``injected``),
-  to exercise the resends.
-* ``delay``: each received state is held back ``delay_seconds`` with this probability, so
-  it arrives late and out of order.
-* ``kill_at_round``: instead of publishing its state of round N of a world, the robot
-  calls ``kill`` (the executable: SIGKILL of its own process, as a crash would), so its
-  neighbours never hear round N from it, as in the simulator's ``Faults(kill=...)``.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.protocol.faults``.
 """
 
 from __future__ import annotations

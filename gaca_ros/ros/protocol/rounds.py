@@ -3,49 +3,7 @@
 Pure Python (no rclpy): the robot node feeds it decoded states and clock ticks and publishes
 what it returns, so every rule here is tested without ROS.
 
-Rounds
-------
-Round ``k`` is: ``local_step()``, publish ``outgoing_state()``, wait for the round-``k``
-state of every live neighbour, then ``incoming_states(those, sorted by sender)`` - the
-in-process simulator's round, message for message. States of later rounds are buffered;
-states of completed rounds are dropped as ``stale``. A neighbour's *final* state stands for
-all of its later rounds. A round that is still incomplete after ``round_timeout`` proceeds
-with what it has (counted in ``timeouts``); a neighbour silent for ``dropout_timeout`` is
-*lost* and no longer waited for until it is heard again (listed in ``lost_peers``).
-
-Dropouts, restarts and late joins
----------------------------------
-A robot does not count as converged after a round in which a neighbour it believes owns a
-task was not heard (timed out or lost; the simulator's rule for dead robots), so the fleet
-cannot stop on an allocation that leaves tasks with a robot that is gone; the allocator
-itself notices the silence and releases them (GACA tombstones a neighbour silent for
-``lost_after`` rounds). In a round every neighbour completes this changes nothing.
-
-A robot that finds a neighbour two or more rounds ahead of it has been left behind - it
-was restarted, started late, or was silent long enough to be given up - and *catches up*:
-it ends its current round with what it has and begins the neighbours' round, as a robot
-restarted in the simulator joins the round the others are in (counted in ``catch_ups``,
-as is a robot whose first round is already the neighbours' later one).
-Neighbours two rounds apart never happen otherwise: a robot only gets ahead by completing
-a round without the other's state. Rounds it skipped count as not converged in the
-handshake, which can only delay a decision. A decision the fleet took without it - for a
-round it skipped, or announced by a neighbour two or more rounds ahead (it joined after
-the others had stopped) - ends its run unconverged, with a reason, rather than adopting
-an allocation it took no part in.
-
-Termination handshake
----------------------
-The simulator stops after the first round ``k*`` after which *every* agent's
-``converged()`` holds and reports ``iterations = k*``. A robot only hears its neighbours, so
-each state carries ``conv``: ``conv[d]`` says whether every agent within ``d`` hops of the
-sender had converged after round ``round - 1 - d``. ANDing a neighbour's ``conv[d]`` into
-one's own widens the ball by a hop, so after round ``m + D`` (``D`` the graph's diameter)
-every robot knows whether *all* agents had converged after round ``m``. All robots thus
-reach the same decision in the same round, stop with the route and owners they held after
-round ``k*`` (snapshots are kept), and report ``iterations = k*`` - the simulator's
-figures, however the messages were delayed. The ``D`` extra rounds are reported as
-``rounds``. A robot that stops says so in a final state carrying ``stop = k*``, so a robot
-that lags behind (lost messages) adopts the decision instead of waiting for it.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.protocol.rounds``.
 """
 
 from __future__ import annotations

@@ -8,12 +8,7 @@ leases a domain id (:mod:`gaca_ros.ros.runner.domain`), isolates DDS
 (:mod:`gaca_ros.ros.runner.supervise`) until the coordinator finishes, and tears
 every process down, also on Ctrl-C, SIGTERM or a failure.
 
-A process that exits before the coordinator fails the run at once (:class:`FleetError`),
-unless its death was planned: a :class:`FaultPlan` kills robot processes mid-allocation
-(SIGKILL), restarts them and starts robots late, for fault experiments; the survivors then
-finish without a dead robot, and the record names it (``docs/ros_reliability.md``).
-
-Pure Python (subprocess, no rclpy), so it runs and is tested without a ROS environment.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.runner.experiment``.
 """
 
 from __future__ import annotations

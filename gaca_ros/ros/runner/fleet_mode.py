@@ -9,11 +9,7 @@ pass); every process is then stopped, also on Ctrl-C, SIGTERM or a failure. What
 observer saw becomes ``events.jsonl``, ``summary.json`` and the figures of ``gaca online``
 (:mod:`.report`), beside the in-process online run of the same scenario.
 
-Timeouts are given in wall-clock seconds and scaled by the time scale, because the robots
-live on simulated time: a robot must not be declared lost because the machine was busy for
-a tenth of a second while the clock ran 20 times faster.
-
-Pure Python (subprocess, no rclpy), like :mod:`gaca_ros.ros.runner.experiment`.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.runner.fleet_mode``.
 """
 
 from __future__ import annotations

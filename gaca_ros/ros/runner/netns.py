@@ -6,25 +6,7 @@ concurrent runs apart; where that is not possible, discovery is pinned to loopba
 (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``). :func:`isolate_current_thread` does the same
 for a test session, :func:`dds_env` is the environment of every fleet process.
 
-A :class:`Lan` is one Ethernet segment built from nothing but namespaces this process
-creates: a *switch* namespace holding a Linux bridge, and one namespace per host with an
-``eth0`` whose veth peer is a port of that bridge. Hosts get addresses on one private
-``/24`` and no other route, so traffic between them is real IP over the veth links and
-nothing can reach an outside address. Cutting a host's cable is setting its switch port
-down (:meth:`Lan.set_link`): the host keeps its address and route but loses carrier, as an
-unplugged robot would.
-
-The namespaces have no names (no ``/run/netns`` entries): each is held by a file
-descriptor of this process and by the processes started in it, so nothing outlives the
-run even when it is killed; :meth:`Lan.close` also deletes the links explicitly.
-
-:func:`lan_env` is the DDS environment of a fleet on such a LAN: discovery over the subnet
-and the UDPv4 transport only, because Fast DDS shared memory (``/dev/shm`` is shared by
-every namespace) would otherwise carry the data past the links.
-
-:func:`start_fleet` starts fleet processes (:func:`gaca_ros.ros.runner.spec.fleet_nodes`) on
-the hosts a placement names, under the fleet's own supervisor, whose ``wait`` ends the run
-within a time limit.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.runner.netns``.
 """
 
 from __future__ import annotations
