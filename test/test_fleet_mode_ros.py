@@ -44,6 +44,10 @@ def test_fleet_robot_declares_its_table(ros_context):
         assert {n: list(v) if not isinstance(v, (bool, int, float, str)) else v
                 for n, v in values.items()} == expected
         assert node.get_namespace() == "/robot_7" and node.robot is None  # no pose yet
+        status = node.status()
+        assert (status.name, status.robot_id, status.phase, status.world) == \
+            ("robot_7", 7, "unlocalised", None)
+        assert ("phase", "unlocalised") in status.values()
     finally:
         node.destroy_node()
 

@@ -490,7 +490,7 @@ def test_a_real_node_survives_the_flood_and_then_allocates_like_the_simulator(ro
     try:
         world_pub.publish(String(data=codec.encode_world(
             WorldMessage(WORLD_ID, WORLD, "cbba", topology=TOPOLOGY))))
-        spin_until(lambda: target._sync is not None and target._sync.round >= 1)
+        spin_until(lambda: target.status().round >= 1)
         rng = random.Random(11)
         names = sorted(MUTATIONS)
         sent = 0
@@ -501,9 +501,9 @@ def test_a_real_node_survives_the_flood_and_then_allocates_like_the_simulator(ro
                 data = text.decode(errors="replace") if isinstance(text, bytes) else text
                 state_pub.publish(String(data=data))
                 sent += 1
-            spin_until(lambda: target._run.received >= sent)
-        assert target._run.received == NODE_MESSAGES
-        dropped = target._drop_counts()
+            spin_until(lambda: target.status().received >= sent)
+        assert target.status().received == NODE_MESSAGES
+        dropped = target.status().dropped
         assert NODE_REASONS <= set(dropped), sorted(NODE_REASONS - set(dropped))
         assert set(dropped) <= ALL_REASONS
 
@@ -513,14 +513,14 @@ def test_a_real_node_survives_the_flood_and_then_allocates_like_the_simulator(ro
         world_pub.publish(String(data=codec.encode_world(WorldMessage("fuzz:3", pair,
                                                                       "gaca"))))
         robots = (target, second)
-        spin_until(lambda: all(r._world is not None and r._world.world_id == "fuzz:3"
-                               for r in robots))
+        spin_until(lambda: all(r.status().world == "fuzz:3" for r in robots))
         forged = forged_states(pair, "fuzz:3")
         for text in forged:
             state_pub.publish(String(data=text))
         # each robot drops the states under the other's id as semantics, its own as spoofed
-        spin_until(lambda: all(r._run.dropped["semantics"] == len(forged) // 2 and
-                               r._run.dropped["spoofed"] == len(forged) // 2 for r in robots))
+        spin_until(lambda: all(r.status().dropped.get("semantics") == len(forged) // 2 and
+                               r.status().dropped.get("spoofed") == len(forged) // 2
+                               for r in robots))
         spin_until(lambda: len([m for m in results if '"fuzz:3"' in m.data]) == 2)
         sim = simulate(pair, "gaca")
         got = sorted((codec.decode_result(m.data, worlds={"fuzz:3": pair})

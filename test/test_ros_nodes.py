@@ -12,6 +12,7 @@ import yaml
 
 rclpy = pytest.importorskip("rclpy")
 
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from nav_msgs.msg import Path as PathMsg  # noqa: E402
 from rclpy.exceptions import InvalidParameterValueException  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
@@ -148,7 +149,8 @@ def test_robot_drops_bad_messages_counts_them_and_reports_a_lost_peer(executor, 
     bad = ["not json", json.dumps({**template, "kind": "world"}),
            json.dumps({**template, "s": [None, 0.0, 0.0]}),
            json.dumps({**template, "sender": 9}), json.dumps({**template, "z": [0]})]
-    spin_until(lambda: all(r._sync is not None for r in robots), "both robots to start")
+    spin_until(lambda: all(r.status().phase in ("running", "done") for r in robots),
+               "both robots to start")
     for text in bad:
         state_pub.publish(String(data=text))
     spin_until(lambda: len(listener.got[topics.RESULT]) == 2)
@@ -202,7 +204,7 @@ def test_robots_with_a_keystore_sign_and_take_only_what_the_signer_may_send(
                                                    conv=(True,)), n_agents=2, n_tasks=6)
     state_pub.publish(String(data=forged))
     state_pub.publish(String(data=insider.seal(forged)))
-    spin_until(lambda: all(r._drop_counts().get("unauthenticated") == 2 for r in robots),
+    spin_until(lambda: all(r.status().dropped.get("unauthenticated") == 2 for r in robots),
                "both forgeries to be dropped by both robots")
 
 
@@ -218,12 +220,37 @@ def test_a_robot_takes_a_world_while_its_allocator_is_busy(executor, spin_until,
     world = random_world(1, 5, seed=1, name="solo")
     listener.publisher(topics.WORLD, qos.world()).publish(String(data=codec.encode_world(
         WorldMessage("busy:1", world, "gaca"))))
-    spin_until(lambda: robot._world is not None, "the world to be taken")
-    assert robot._sync is None and not listener.got[topics.RESULT]  # nothing built yet
+    spin_until(lambda: robot.status().world == "busy:1", "the world to be taken")
+    assert robot.status().phase == "matching" and not listener.got[topics.RESULT]  # not built
     release.set()
     spin_until(lambda: listener.got[topics.RESULT], "the result")
     result = codec.decode_result(listener.got[topics.RESULT][0].data, worlds={"busy:1": world})
     assert result.converged and [list(result.route)] == simulate(world, "gaca").routes
+
+
+def test_a_robot_publishes_its_public_status_on_diagnostics(executor, spin_until,
+                                                            ros_context):
+    """Operators (``/diagnostics``) and tests (``status()``) read the same status."""
+    robot, = add(executor, RobotNode(0, context=ros_context))
+    listener = Listener(executor, ros_context, [(topics.RESULT, String, qos.result()),
+                                                (topics.DIAGNOSTICS, DiagnosticArray, 10)])
+    assert robot.status().phase == "idle" and robot.status().world is None
+    world = random_world(1, 5, seed=1, name="solo")
+    listener.publisher(topics.WORLD, qos.world()).publish(String(data=codec.encode_world(
+        WorldMessage("status:1", world, "gaca"))))
+    spin_until(lambda: listener.got[topics.RESULT], "the result")
+    status = robot.status()
+    assert (status.phase, status.world, status.robot_id, status.route_tasks) == \
+        ("done", "status:1", 0, 5) and status.round >= 1
+
+    def published():
+        return [s for a in listener.got[topics.DIAGNOSTICS] for s in a.status
+                if s.hardware_id == "robot_0" and any(
+                    v.key == "phase" and v.value == "done" for v in s.values)]
+    spin_until(published, "robot 0's status on /diagnostics")
+    sent = published()[-1]
+    assert [(v.key, v.value) for v in sent.values] == robot.status().values()
+    assert ("world", "status:1") in robot.status().values() and sent.message == status.message
 
 
 def test_robot_ids_run_several_robots_in_one_process(executor, ros_context):
@@ -248,7 +275,7 @@ def test_robot_outside_the_world_stays_idle(executor, spin_until, ros_context):
     spin_until(lambda: any(m.name == "robot_7" and "idle in world idle:1" in m.msg
                            for m in listener.got["/rosout"]), "robot 7's idle decision")
     # the decision is taken in the world callback: nothing was started, nothing published
-    assert robot._world is None and robot._sync is None and listener.got[topics.STATE] == []
+    assert robot.status().phase == "idle" and listener.got[topics.STATE] == []
 
 
 def test_oracle_answers_every_request_by_content_and_solves_each_world_once(

@@ -10,23 +10,7 @@ and a list of events (``drain_events``). The allocation inside an epoch is an or
 
 Agreement on an epoch, in short (``docs/online.md`` has the full rules):
 
-* Knowledge (tasks, done, cancelled) only grows and is flooded in every state; the roster
-  is every robot heard within the dropout timeout.
-* An idle robot that knows an open task outside the current epoch, or whose roster differs
-  from the epoch's, proposes epoch ``n + 1``: the sorted open task ids and the sorted
-  roster. A robot adopts any epoch with a higher ``(number, proposer)`` than its own, so
-  concurrent proposals resolve to one. A lost roster member restarts the epoch at once.
-* On adoption a robot keeps its committed task (the one it drives to; the whole route when
-  re-allocation is off) and reports its epoch start: the committed task's position (the
-  distance to it is a fixed cost, exact for min-sum) or its pose when idle. It drives no
-  further than the committed task until the epoch's routes take effect.
-* When every roster member's start report is in, each robot builds the same world (reports
-  sorted by robot id, tasks in the epoch's order minus kept and reported-done ones) and
-  runs the allocator; the routes take effect in the round where every member reports its
-  allocator converged. Tasks released meanwhile wait for the next epoch.
-
-One class of ~470 lines on purpose: knowledge, epochs and motion commitment are one
-robot's state machine, and the ROS fleet node wraps exactly this class.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.core.online.robot``.
 """
 
 from __future__ import annotations
@@ -300,6 +284,11 @@ class OnlineRobot:
 
     def task(self, task_id: str) -> Task:
         return self._tasks[task_id]
+
+    @property
+    def rounds(self) -> int:
+        """Rounds this robot has ticked since it started (its public status)."""
+        return self._rounds
 
     def drain_events(self) -> list[dict[str, Any]]:
         """Events since the last call (kinds: :data:`EVENT_KINDS`)."""

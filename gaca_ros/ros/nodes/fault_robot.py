@@ -13,17 +13,15 @@ from __future__ import annotations
 
 import os
 import signal
-import time
 
-from gaca_ros.wire.codec import StateMessage
 from gaca_ros.ros.protocol import params
 from gaca_ros.ros.nodes import robot as robot_node
 from gaca_ros.ros.protocol.faults import FaultInjector, FaultSettings
-from gaca_ros.ros.nodes.robot import RobotNode, WorldRun
+from gaca_ros.ros.nodes.robot import RobotNode
 
 
 class FaultRobotNode(RobotNode):
-    """A robot whose received and published states pass through a fault injector."""
+    """A robot given a fault injector as its traffic hook (``RobotNode.traffic``)."""
 
     PARAMS = params.FAULT_ROBOT
     SIMULATES_LOSS = True
@@ -35,27 +33,11 @@ class FaultRobotNode(RobotNode):
             self.destroy_node()
             raise ValueError("kill_at_round SIGKILLs the whole process: give the robot a "
                              "process of its own (one id in robot_ids)")
-        self.faults = FaultInjector(
+        self.faults = self.traffic = FaultInjector(
             FaultSettings(loss=p.inject_loss, delay=p.inject_delay,
                           delay_seconds=p.inject_delay_seconds, seed=p.inject_seed,
                           kill_at_round=p.kill_at_round),
             self.robot_id, kill=self._crash)
-
-    def _take_state(self, text: str, *, early: bool = False) -> None:
-        verdict = self.faults.receive(text, time.monotonic())
-        if verdict == "take":
-            super()._take_state(text, early=early)
-        elif verdict == "drop" and self._run is not None:
-            self._run.dropped["injected"] += 1
-
-    def _on_tick(self) -> None:
-        for text in self.faults.due(time.monotonic()):  # held back long enough
-            super()._take_state(text)
-        super()._on_tick()
-
-    def _publish(self, run: WorldRun, message: StateMessage) -> None:
-        self.faults.publishing(message.round)
-        super()._publish(run, message)
 
     def _crash(self) -> None:
         self.get_logger().warning(f"fault injection: SIGKILL instead of publishing round "

@@ -38,6 +38,8 @@ from gaca_ros.wire import fleet as wire
 from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT
 from gaca_ros.ros.protocol.gate import RoundGate
 from gaca_ros.ros.nodes.poses import pose_reader, pose_stamped, route_markers, route_path
+from gaca_ros.ros.nodes.diagnostics import publish_status
+from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.ros.runtime import spin_until_shutdown
 
 #: Fleet size the state topic's history is sized for (``qos.state``: four states per
@@ -103,6 +105,7 @@ class FleetRobotNode(Node):
         self._goal_shown: tuple[float, float] | None | bool = False
         self.dropped: Counter[str] = Counter()
         self.sent = 0
+        self.received = 0
 
         self.create_subscription(pose_type, p.pose_topic, self._on_pose, qos.sensor_reader())
         self.create_subscription(String, topics.FLEET_TASKS, self._on_tasks, qos.tasks())
@@ -120,6 +123,21 @@ class FleetRobotNode(Node):
         self._marker_pub = self.create_publisher(MarkerArray, topics.ROBOT_MARKERS,
                                                  qos.latched())
         self.create_timer(min(p.round_time, p.heartbeat) / 2, self._on_timer)
+        publish_status(self, self.status)
+
+    def status(self) -> NodeStatus:
+        """This robot's public status (also on ``/diagnostics``): ``unlocalised`` until its
+        first pose, then the online robot's phase and epoch (``<number>/<proposer>``)."""
+        name = topics.robot_node_name(self.robot_id)
+        robot = self.robot
+        if robot is None:
+            return NodeStatus(name, self.robot_id, "unlocalised", received=self.received,
+                              sent=self.sent, dropped=dict(self.dropped))
+        spec = robot.spec
+        return NodeStatus(name, self.robot_id, robot.phase,
+                          None if spec is None else f"{spec.number}/{spec.proposer}",
+                          robot.rounds, self.received, self.sent, dict(self.dropped),
+                          len(robot.route()))
 
     # ------------------------------------------------------------------ inputs
 
@@ -194,6 +212,7 @@ class FleetRobotNode(Node):
     def _on_state(self, msg: String) -> None:
         if msg.data in self._echoes:
             return
+        self.received += 1
         try:
             state = _decode_state(msg.data, self.params.max_message_bytes)
         except CodecError as exc:

@@ -11,35 +11,7 @@ publishes its result (``result.v1``) and its route as ``nav_msgs/Path`` on
 machine); each is its own node ``robot_<id>`` with its own subscriptions. A robot started
 alone is ``robot_<robot_id>`` too, so logs and the graph tell every robot apart.
 
-Bounded work. A world above the robot's limits (:mod:`gaca_ros.ros.protocol.limits`) is refused at
-once with the reason in its result. Everything the allocator does (building it,
-``local_step``, ``incoming_states``) runs on a worker thread of its own, one job at a time
-in arrival order, so the executor thread keeps taking worlds and states while a round is
-computed; the worker publishes what each step returns.
-
-Every received message is either used or dropped and counted by reason: the codec's, the
-synchroniser's, ``unauthenticated`` (see below), ``semantics`` for a state that passes the
-schema but not :func:`~gaca_ros.core.state_checks.check_state` (an owner, order or group id
-outside the world would make the allocator index out of range), and ``spoofed`` for a state
-claiming this robot's own id. Drops are logged, throttled (:mod:`gaca_ros.ros.protocol.rejects`),
-except states of another world, which are routine. This robot's own publications, echoed
-by the shared topic, are recognised by their text and skipped before decoding.
-
-Signing (``keystore`` parameter or ``$GACA_KEYSTORE``, see ``docs/trust.md``): with a
-keystore every text this robot publishes is sealed as ``robot/<id>`` (its states with a MAC
-per robot of the world, its results signed), and it takes states only sealed by the robot
-they name and worlds only signed by the coordinator (:class:`~gaca_ros.wire.trust.Trust`);
-anything else is ``unauthenticated``.
-
-Fault injection is not part of this robot: test and experiment fleets start
-``fault_robot`` (:mod:`gaca_ros.ros.nodes.fault_robot`), a subclass that runs the traffic
-through :mod:`gaca_ros.ros.protocol.faults`; this robot refuses a world that asks for simulated
-loss (see ``docs/ros_reliability.md``).
-
-About 570 lines, on purpose in one module: receiving (echoes, signatures, early states,
-semantic checks), the allocation worker thread and publishing share one world run's state
-and locking; the rules themselves live in ``rounds``, ``trust``, ``core.state_checks`` and
-``limits``, each tested without ROS.
+More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.nodes.robot``.
 """
 
 from __future__ import annotations
@@ -51,7 +23,7 @@ from collections import Counter, deque
 from contextlib import suppress
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Callable, Sequence
+from typing import Callable, Protocol, Sequence
 
 import rclpy
 from geometry_msgs.msg import PoseStamped
@@ -69,6 +41,8 @@ from gaca_ros.ros.nodes import qos
 from gaca_ros.ros.protocol.limits import WorkLimits
 from gaca_ros.ros.protocol.rejects import log_rejected
 from gaca_ros.ros.protocol.rounds import Outcome, RoundSync, RoundTiming, start_world
+from gaca_ros.ros.nodes.diagnostics import publish_status
+from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.ros.runtime import spin_until_shutdown
 from gaca_ros.service import ORACLE_LABEL
 from gaca_ros.wire.trust import Trust, TrustError, robot_identity
@@ -146,6 +120,7 @@ class WorldRun:
     sent_bytes: int = 0
     received: int = 0
     dropped: Counter[str] = field(default_factory=Counter)
+    route: tuple[int, ...] | None = None  # once reported
 
     def drop_counts(self) -> dict[str, int]:
         """Messages dropped in this world, per reason (node and synchroniser)."""
@@ -182,6 +157,20 @@ class _Worker:
                 job()
             except Exception as exc:  # noqa: BLE001 - see the class docstring
                 self._on_error(exc)
+
+
+class Traffic(Protocol):
+    """What a robot's received and published states pass through, when it is given one
+    (``RobotNode.traffic``): the fault injector of test and experiment fleets."""
+
+    def receive(self, text: str, now: float) -> str:
+        """``take`` the state now, ``drop`` it, or ``hold`` it until :meth:`due`."""
+
+    def due(self, now: float) -> Sequence[str]:
+        """Held states whose time has come, to take now."""
+
+    def publishing(self, round_: int) -> None:
+        """Called before each state of round ``round_`` is published."""
 
 
 class RobotNode(Node):
@@ -224,23 +213,26 @@ class RobotNode(Node):
         self._early: deque[str] = self._early_memory()
         self._early_dropped: Counter[str] = Counter()  # reason -> states dropped between worlds
         self._peers: set[int] = set()  # robots heard in any world (DDS has matched them)
+        #: Where received and published states pass through (None: straight).
+        self.traffic: Traffic | None = None
+        publish_status(self, self.status)
 
     def destroy_node(self) -> None:
         self._worker.close(WORKER_JOIN)
         super().destroy_node()
 
-    # ------------------------------------------------------------ what tests read
-
-    @property
-    def _world(self) -> WorldMessage | None:
-        return self._run.world if self._run is not None else None
-
-    @property
-    def _sync(self) -> RoundSync | None:
-        return self._run.sync if self._run is not None else None
-
-    def _drop_counts(self) -> dict[str, int]:
-        return self._run.drop_counts() if self._run is not None else {}
+    def status(self) -> NodeStatus:
+        """This robot's public status (also on ``/diagnostics``): ``idle`` without a world,
+        ``matching`` until its peers are matched, ``running``, then ``done``."""
+        run = self._run
+        if run is None:
+            return NodeStatus(self.get_name(), self.robot_id)
+        sync = run.sync
+        phase = ("done" if run.route is not None else "matching" if sync is None
+                 else "running")
+        return NodeStatus(self.get_name(), self.robot_id, phase, run.world.world_id,
+                          sync.round if sync is not None else 0, run.received, run.sent,
+                          run.drop_counts(), None if run.route is None else len(run.route))
 
     # -------------------------------------------------------------- callbacks
 
@@ -280,14 +272,19 @@ class RobotNode(Node):
         run.received += len(early) + sum(dropped.values())
         run.dropped.update(dropped)
         for text in early:  # offered after the start job, in arrival order; they passed
-            RobotNode._take_state(self, text, early=True)  # any receive-side injection
+            self._take_state(text, early=True)  # the traffic hook when they arrived
 
     def _on_state(self, msg: String) -> None:
         if self._is_echo(msg.data):
             return
         if self._run is not None:
             self._run.received += 1
-        self._take_state(msg.data)
+        verdict = "take" if self.traffic is None else \
+            self.traffic.receive(msg.data, time.monotonic())
+        if verdict == "take":
+            self._take_state(msg.data)
+        elif verdict == "drop" and self._run is not None:
+            self._run.dropped["injected"] += 1
 
     def _take_state(self, text: str, *, early: bool = False) -> None:
         """Authenticate, decode and check one received state of the current world and hand
@@ -333,6 +330,9 @@ class RobotNode(Node):
         self._worker.submit(lambda: self._step(run, lambda now: self._offer(run, state, now)))
 
     def _on_tick(self) -> None:
+        if self.traffic is not None:
+            for text in self.traffic.due(time.monotonic()):  # held back long enough
+                self._take_state(text)
         run = self._run
         if run is not None and not run.tick_pending:
             run.tick_pending = True  # one tick queued at a time, however long a step takes
@@ -441,6 +441,8 @@ class RobotNode(Node):
 
     def _publish(self, run: WorldRun, message: StateMessage) -> None:
         """Publish one state of ``run``'s world, sealed (remembered, to skip its echo)."""
+        if self.traffic is not None:
+            self.traffic.publishing(message.round)
         world = run.world.world
         text = self.trust.seal_to_robots(codec.encode_state(
             message, n_agents=world.n_agents, n_tasks=world.n_tasks), range(world.n_agents))
@@ -481,6 +483,7 @@ class RobotNode(Node):
         self._result_pub.publish(String(data=self.trust.seal(
             codec.encode_result(result, n_tasks=world.n_tasks))))
         self._route_pub.publish(self._path(world_msg, route))
+        run.route = tuple(route)
         self._done = [*self._done[-DONE_MEMORY + 1:], world_msg.world_id]
         self.get_logger().info(
             f"world {world_msg.world_id}: {len(route)} task(s), cost {result.cost:.3f}, "

@@ -65,6 +65,8 @@ SIM_CONTROL = "/fleet/sim/control"
 SIM_START = "/fleet/sim/start"
 #: Simulated time (``rosgraph_msgs/Clock``).
 CLOCK = "/clock"
+#: ``diagnostic_msgs/DiagnosticArray``: every node's public status (``protocol.status``).
+DIAGNOSTICS = "/diagnostics"
 
 #: Per-robot, relative: the pose in (type by parameter), the remaining route as
 #: ``nav_msgs/Path`` from the pose, the next goal for a Nav2 client, RViz markers.
