@@ -109,6 +109,15 @@ def test_no_import_cycles() -> None:
     assert cycles(GRAPH) == []
 
 
+def test_every_import_of_the_package_names_a_module_that_exists() -> None:
+    """Code written against the old layout (``gaca_ros.solve``, ``gaca_ros.ros.robot_node``,
+    see docs/architecture.md) fails here by name, not at run time in a node process."""
+    missing = sorted(f"{name} imports {dep}" for name, path in MODULES.items()
+                     for dep in imports_of(path)
+                     if dep.split(".")[0] == "gaca_ros" and dep not in MODULES)
+    assert missing == []
+
+
 def test_only_the_command_line_imports_the_command_line() -> None:
     offenders = sorted(f"{name} imports {dep}" for name, deps in GRAPH.items()
                        if not name.startswith("gaca_ros.cli") for dep in deps
