@@ -219,7 +219,7 @@ def test_static_scenario_gives_the_online_simulators_allocation(static_run):
 @slow
 def test_no_coordinator_or_oracle_runs(static_run):
     _, _, watch = static_run
-    assert "gaca_ros.ros.nodes.robot" in watch.modules  # robots in fleet mode
+    assert "gaca_ros.ros.nodes.fleet_robot" in watch.modules  # its own executable
     assert "gaca_ros.ros.nodes.fleet_sim" in watch.modules
     assert not {m for m in watch.modules if "coordinator" in m or "oracle" in m}
 
