@@ -200,7 +200,7 @@ class GridCosts:
             chunk = slots[first:first + BATCH]
             dist = dijkstra(self._graph, directed=True, indices=by_slot[chunk])
             self.searches += len(chunk)
-            rows = dist[:, by_slot]
+            rows = canonical(dist[:, by_slot])
             self._table[chunk, :] = rows
             self._table[:, chunk] = rows.T
 
@@ -215,6 +215,35 @@ class GridCosts:
         if len(self._trees) > PATH_TREES:
             self._trees.popitem(last=False)
         return tree
+
+
+def canonical(cells: np.ndarray) -> np.ndarray:
+    """Path lengths rewritten as ``a + b * sqrt 2`` from their integer step counts.
+
+    A length summed along a path in another order differs in the last bit, so the same
+    distance searched from either end, or in another epoch, would not be the same float;
+    robots comparing bids need identical numbers. Distinct (a, b) differ by far more than
+    rounding (|a - a' - (b' - b) sqrt 2| >= ~0.35 / |b' - b|), so the fractional part of
+    a length names b: the one whose ``b sqrt 2`` has the nearest fractional part.
+    """
+    out = cells.copy()
+    finite = np.isfinite(out)
+    length = out[finite]
+    if length.size == 0:
+        return out
+    steps = np.arange(int(length.max() / SQRT2) + 2)
+    frac = (steps * SQRT2) % 1.0
+    order = np.argsort(frac)
+    ring = np.concatenate([frac[order] - 1.0, frac[order], frac[order] + 1.0])
+    ring_steps = np.tile(steps[order], 3)
+    near = np.searchsorted(ring, length % 1.0)
+    below, above = ring_steps[near - 1], ring_steps[near]
+    pick = np.where(np.abs(ring[near - 1] - length % 1.0) < np.abs(ring[near] - length % 1.0),
+                    below, above)
+    diagonals = pick.astype(float)
+    sides = np.rint(length - diagonals * SQRT2)
+    out[finite] = sides + diagonals * SQRT2
+    return out
 
 
 def _cover(rows: np.ndarray, cols: np.ndarray, table: np.ndarray) -> list[int]:
