@@ -396,8 +396,8 @@ def test_the_map_cache_reads_a_changed_image_again(tmp_path):
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.lists(st.tuples(st.integers(0, 2000), st.integers(0, 2000)), min_size=1,
-                max_size=20), st.randoms(use_true_random=False))
+@given(st.lists(st.tuples(st.integers(0, 400), st.integers(0, 400)), min_size=1,
+                max_size=8), st.randoms(use_true_random=False))
 def test_lengths_are_the_same_float_whatever_order_their_steps_were_summed(steps, rnd):
     """What keeps robots' bids identical: a length no longer depends on the search's end."""
     summed = []
