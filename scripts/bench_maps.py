@@ -50,10 +50,7 @@ def timed(fn):
 def one_run(seed: int) -> dict[str, float]:
     grid = make_grid(warehouse(SIDE), RES)
     model, build, _ = timed(lambda: GridCosts(grid, INFLATION))
-    rng = np.random.default_rng(seed)
-    free = np.argwhere(model.free)
-    cells = free[rng.choice(len(free), 105, replace=False)]
-    points = (cells[:, ::-1] + rng.uniform(0.05, 0.95, cells.shape)) * RES  # (x, y)
+    points = np.random.default_rng(seed).permutation(model.free_points(105, seed))
     robots, tasks, new = points[:20], points[20:100], points[100:]
     _, first, first_cpu = timed(lambda: model.matrices(robots, tasks))
     first_searches = model.searches

@@ -205,6 +205,25 @@ def sample(points, step: float):
             yield (p[0] + (q[0] - p[0]) * k / n, p[1] + (q[1] - p[1]) * k / n)
 
 
+def test_free_points_are_seeded_and_all_reach_each_other():
+    art = """
+    ......#..
+    ......#..
+    ......###
+    .........
+    """
+    model = GridCosts(grid_of(art, resolution=0.5, origin=(1.0, -1.0)))
+    points = model.free_points(27, seed=4)
+    assert np.array_equal(points, model.free_points(27, seed=4))
+    assert not np.array_equal(points, model.free_points(27, seed=5))
+    _, between = model.matrices(points[:1], points)
+    assert np.isfinite(between).all()  # all 27 cells outside the walled-off 2 x 2 corner
+    assert len({model.grid.cell_of(*p) for p in points.tolist()}) == 27
+    with pytest.raises(MapError, match="28 points asked for, but its largest free region "
+                                       "has 27 cells"):
+        model.free_points(28, seed=0)
+
+
 # -- the map_server reader --------------------------------------------------------------
 
 def write_map(folder: Path, values, *, file="m.pgm", yaml_text: str | None = None,

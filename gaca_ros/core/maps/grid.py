@@ -17,7 +17,7 @@ from typing import Sequence
 import numpy as np
 from scipy import ndimage
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from gaca_ros.core.maps.mapfile import FREE, MapError, OccupancyGrid
 
@@ -105,13 +105,13 @@ class GridCosts:
         a_nodes = self.nodes(agents, agent_names, "agents")
         t_nodes = self.nodes(tasks, task_names, "tasks")
         slots, t_slots = self._known(np.concatenate([a_nodes, t_nodes]), t_nodes)
-        table = self._table * self.grid.resolution
-        return (table[np.ix_(slots[:len(a_nodes)], t_slots)],
-                table[np.ix_(t_slots, t_slots)])
+        res = self.grid.resolution
+        return (self._table[np.ix_(slots[:len(a_nodes)], t_slots)] * res,
+                self._table[np.ix_(t_slots, t_slots)] * res)
 
     def distance(self, a: Point, b: Point) -> float:
         """Travel distance in metres between two points (``inf`` if unreachable)."""
-        nodes = self.nodes(np.array([a, b], dtype=float), ["from", "to"], "points")
+        nodes = self.nodes(np.array([a, b], dtype=float), ["start", "goal"], "points")
         slots, _ = self._known(nodes, nodes)
         return float(self._table[slots[0], slots[1]] * self.grid.resolution)
 
@@ -121,7 +121,7 @@ class GridCosts:
         The corners between ``a`` and ``b`` are cell centres where the direction changes;
         between them the route's cell-centre length is exactly :meth:`distance`.
         """
-        start, goal = self.nodes(np.array([a, b], dtype=float), ["from", "to"], "points")
+        start, goal = self.nodes(np.array([a, b], dtype=float), ["start", "goal"], "points")
         ends = [(float(a[0]), float(a[1])), (float(b[0]), float(b[1]))]
         if start == goal:
             return ends
@@ -136,6 +136,22 @@ class GridCosts:
         keep = np.concatenate([[True], turn, [True]])
         line = [ends[0], *(self.grid.centre(int(r), int(c)) for r, c in cells[keep]), ends[1]]
         return [p for k, p in enumerate(line) if k == 0 or p != line[k - 1]]
+
+    def free_points(self, count: int, seed: int) -> np.ndarray:
+        """``count`` distinct-cell points, seeded, in the largest connected free region.
+
+        One region, so every robot reaches every task; uniform over its cells, then over
+        the inside of each cell (never on a cell edge, where floor could round either way).
+        """
+        _, label = connected_components(self._graph, directed=False)
+        region = np.flatnonzero(label == np.argmax(np.bincount(label))) if label.size else label
+        if count > region.size:
+            raise MapError(f"map '{self.grid.name}': {count} points asked for, but its largest "
+                           f"free region has {region.size} cells")
+        rng = np.random.default_rng(seed)
+        cells = self._cells[np.sort(rng.choice(region, count, replace=False))]
+        inside = rng.uniform(0.05, 0.95, (count, 2))
+        return (cells[:, ::-1] + inside) * self.grid.resolution + np.array(self.grid.origin)
 
     def nodes(self, points: np.ndarray, names: Sequence[str] | None, what: str) -> np.ndarray:
         """Graph node of each point's cell; a point off the map or blocked is refused."""
