@@ -171,6 +171,7 @@ def test_points_count_rows_from_the_bottom_row():
     grid = grid_of("#.\n..", resolution=0.5, origin=(1.0, 1.0))
     assert grid.cell_of(1.1, 1.1) == (0, 0) and grid.cell_of(1.1, 1.9) == (1, 0)
     assert grid.cell_of(0.99, 1.1) is None and grid.cell_of(2.0, 1.1) is None
+    assert grid.cell_of(math.nan, 1.1) is None and grid.cell_of(1.1, math.inf) is None
     model = GridCosts(grid)
     with pytest.raises(MapError, match=r"robot 0 at \(1.1, 1.9\) lies in a blocked .*occupied"):
         model.matrices(np.array([[1.1, 1.9]]), np.array([[1.6, 1.1]]),
@@ -401,6 +402,17 @@ def test_a_table_over_its_cell_limit_starts_again_and_stays_right():
         to_tasks, between = model.matrices(agents, tasks)  # the second meets 3 new cells
         want = GridCosts(grid).matrices(agents, tasks)
         assert np.array_equal(to_tasks, want[0]) and np.array_equal(between, want[1])
+
+
+def test_the_table_grows_past_its_first_capacity_and_stays_right():
+    cells = np.zeros((12, 12), dtype=int)
+    cells[2:10, 6] = 100
+    model = GridCosts(make_grid(cells, 0.1))
+    points = model.free_points(100, seed=1)
+    for tasks in (points[10:50], points[40:]):  # 50 cells, then 100 (the first capacity is 64)
+        got = model.matrices(points[:10], tasks)
+        want = GridCosts(model.grid).matrices(points[:10], tasks)
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
 
 
 def test_the_map_cache_reads_a_changed_image_again(tmp_path):

@@ -94,7 +94,7 @@ class GridCosts:
         self._cells = np.argwhere(self.free)  # (row, col) of node k, row-major like _node
         self._max_cells = max_cells
         self._slot: dict[int, int] = {}  # graph node -> row/column of the table
-        self._table = np.empty((0, 0))  # cell units; NaN = not known yet
+        self._table = np.empty((0, 0))  # cell units, grown by doubling; NaN = not known
         self._trees: OrderedDict[int, np.ndarray] = OrderedDict()
         self.searches = 0
 
@@ -196,14 +196,16 @@ class GridCosts:
         return r, c
 
     def _grow(self, fresh: list[int]) -> None:
+        """Slots for new cells; the table's capacity doubles so epochs rarely copy it."""
         old = len(self._slot)
         size = old + len(fresh)
-        table = np.full((size, size), np.nan)
-        table[:old, :old] = self._table
-        np.fill_diagonal(table, 0.0)
+        if size > len(self._table):
+            table = np.full((max(size, 2 * len(self._table), 64),) * 2, np.nan)
+            table[:old, :old] = self._table[:old, :old]
+            self._table = table
         for k, n in enumerate(fresh):
             self._slot[n] = old + k
-        self._table = table
+            self._table[old + k, old + k] = 0.0
 
     def _search(self, slots: list[int]) -> None:
         """Dijkstra from the cells of ``slots``; fills their rows and columns of the table."""
@@ -217,8 +219,8 @@ class GridCosts:
             dist = dijkstra(self._graph, directed=True, indices=by_slot[chunk])
             self.searches += len(chunk)
             rows = canonical(dist[:, by_slot])
-            self._table[chunk, :] = rows
-            self._table[:, chunk] = rows.T
+            self._table[chunk, :len(by_slot)] = rows
+            self._table[:len(by_slot), chunk] = rows.T
 
     def _tree(self, source: int) -> np.ndarray:
         if source in self._trees:

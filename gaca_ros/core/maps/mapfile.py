@@ -53,6 +53,8 @@ class OccupancyGrid:
 
     def cell_of(self, x: float, y: float) -> tuple[int, int] | None:
         """``(row, col)`` of the cell holding (x, y), or ``None`` outside the map."""
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return None
         col = math.floor((x - self.origin[0]) / self.resolution)
         row = math.floor((y - self.origin[1]) / self.resolution)
         if 0 <= row < self.height and 0 <= col < self.width:
