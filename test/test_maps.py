@@ -262,6 +262,13 @@ def test_png_with_negate_and_own_thresholds(tmp_path):
     assert load_map(path).cells.tolist() == [[0, 100, -1]]
 
 
+def test_left_out_optional_fields_take_nav2s_defaults(tmp_path):
+    # negate 0, occupied 0.65, free 0.25 (map_saver's): 205 (p 0.196) is free, 90 unknown
+    path = write_map(tmp_path, [[205, 90, 88]], negate=None, occupied_thresh=None,
+                     free_thresh=None, mode=None)
+    assert load_map(path).cells.tolist() == [[0, -1, 100]]
+
+
 def test_colour_png_reads_as_its_grey_and_plain_pgm_reads_too(tmp_path):
     Image.fromarray(np.array([[[254] * 3, [0] * 3]], dtype=np.uint8)).save(tmp_path / "c.png")
     assert load_map(write_map(tmp_path, [[0]], file="x.png", image="c.png")

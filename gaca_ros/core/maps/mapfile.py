@@ -21,9 +21,9 @@ from PIL import Image, UnidentifiedImageError
 
 FREE, OCCUPIED, UNKNOWN = 0, 100, -1
 
-#: Defaults of the thresholds when a YAML leaves them out: the values map_saver writes.
+#: Defaults of the thresholds when a YAML leaves them out: Nav2 map_saver's defaults.
 DEFAULT_OCCUPIED_THRESH = 0.65
-DEFAULT_FREE_THRESH = 0.196
+DEFAULT_FREE_THRESH = 0.25
 
 
 class MapError(ValueError):
