@@ -38,22 +38,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=float, default=180.0, help="seconds per world")
     args = p.parse_args(argv)
 
-    from gaca_ros.ros.netns import dds_env, isolate_current_thread, isolation
+    from gaca_ros.ros.runner.netns import dds_env, isolate_current_thread, isolation
 
     mode = isolate_current_thread()  # before rclpy: this process and the robots share it
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import String
 
-    from gaca_ros import codec
-    from gaca_ros.codec import WorldMessage
+    from gaca_ros.wire import codec
+    from gaca_ros.wire.codec import WorldMessage
     from gaca_ros.core.generate import random_world
     from gaca_ros.core.simulator import simulate
-    from gaca_ros.ros import qos, topics
-    from gaca_ros.ros.domain import DomainLease
-    from gaca_ros.ros.fleet_spec import fleet_nodes
-    from gaca_ros.ros.supervise import start_node, stop_processes
-    from gaca_ros.trust import COORDINATOR_IDENTITY, Keystore, Trust, create_keystore
+    from gaca_ros.ros.nodes import qos
+    from gaca_ros.ros.protocol import topics
+    from gaca_ros.ros.runner.domain import DomainLease
+    from gaca_ros.ros.runner.spec import fleet_nodes
+    from gaca_ros.ros.runner.supervise import start_node, stop_processes
+    from gaca_ros.wire.trust import COORDINATOR_IDENTITY, Keystore, Trust, create_keystore
 
     with DomainLease() as lease, tempfile.TemporaryDirectory(prefix="gaca-flood-") as tmp:
         run_dir = Path(tmp)

@@ -22,7 +22,7 @@ from gaca_ros.core import state_checks
 from gaca_ros.core.state_checks import StateError, check_state
 from gaca_ros.core.topology import adjacency_from_edges, topology_edges
 from gaca_ros.core.world import World
-from gaca_ros.trust import Keystore
+from gaca_ros.wire.trust import Keystore
 
 WORLD = next(iter(paper_worlds(1, sizes=(5,), seed=3)))
 OPTIONS = {"gaca": {}, "cbba": {"score": "minsum"}}
@@ -210,9 +210,9 @@ def test_a_state_claiming_a_later_iteration_is_stopped_by_keys_not_by_checks() -
     stops it is a keystore: a state under robot 2's id that robot 2 did not seal is
     dropped before it is decoded. (Robot 2 itself, holding its keys, could still lie: the
     algorithms assume honest robots, see docs/trust.md.)"""
-    from gaca_ros import codec
-    from gaca_ros.codec import StateMessage
-    from gaca_ros.trust import Trust, TrustError, create_keystore
+    from gaca_ros.wire import codec
+    from gaca_ros.wire.codec import StateMessage
+    from gaca_ros.wire.trust import Trust, TrustError, create_keystore
 
     # 1. an honest robot ahead: a restarted robot adopts it (the behaviour a check would break)
     world = next(iter(paper_worlds(1, sizes=(10,), seed=3)))  # 7 rounds: time to restart
