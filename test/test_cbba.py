@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
 from pathlib import Path
@@ -16,12 +17,15 @@ from gaca_ros.core.cbba import (
     default_lost_after,
     discounted_log_gains,
     insertion_geometry,
+    merge_senders,
     minsum_scores,
     outbids,
     outbids_many,
     table_action,
     table_actions,
+    win_floors,
 )
+from gaca_ros.core.cbba import _TABLE
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, readonly
 from gaca_ros.core.metrics import allocation_problems
@@ -674,3 +678,86 @@ def _literal_table(i: int, k: int, z_kj: int, y_kj: float, z_ij: int, y_ij: floa
     if fresh(n) and s_i[m] > s_k[m]:
         return RESET
     return LEAVE
+
+
+def _load_script(name: str):
+    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+REPLAY = json.loads((Path(__file__).parent / "data" / "cbba_replay.json").read_text())
+
+
+@pytest.mark.parametrize("case", REPLAY["cases"], ids=lambda c: (
+    f"{c['size']}-{c['score']}-{c['topo']}-loss{c['loss']}-delay{c['delay']}"))
+def test_replays_the_runs_recorded_before_the_fused_consensus_state_for_state(case):
+    """Recorded at edb22fc (``scripts/replay_cbba.py record``): the fused consensus and the
+    incremental bundle building send the same bytes every round, lossy and late included."""
+    got = _load_script("replay_cbba").replay(case)
+    assert {key: got[key] for key in ("routes", "cost", "iters", "converged")} == {
+        key: case[key] for key in ("routes", "cost", "iters", "converged")}
+    assert got["digest"] == case["digest"]
+
+
+def _merge_sender_by_sender(i, senders, z_k, y_k, s_k, z, y, before, gone):
+    """The consensus as it was (one :func:`table_actions` per sender on the tasks that
+    differ), the reference :func:`merge_senders` must equal."""
+    for n, k in enumerate(senders):
+        differ = np.flatnonzero((z_k[n] != z) | (y_k[n] != y))
+        zk, yk = z_k[n][differ], y_k[n][differ]
+        code = table_actions(i, k, zk, yk, z[differ], y[differ], s_k[n], before)
+        code[(zk != UNASSIGNED) & gone[np.maximum(zk, 0)]] = 0
+        update, reset = differ[code == 1], differ[code == 2]
+        z[update] = zk[code == 1]
+        y[update] = np.where(z[update] != UNASSIGNED, yk[code == 1], 0.0)
+        z[reset], y[reset] = UNASSIGNED, 0.0
+
+
+def test_fused_consensus_equals_table_1_sender_by_sender():
+    """Random views of a 6-agent team over 40 tasks, with few distinct bids (ties), few
+    distinct timestamps (freshness both ways), agents gone and unassigned claims."""
+    rng = np.random.default_rng(11)
+    n_agents, n_tasks = 6, 40
+    for _ in range(400):
+        i = int(rng.integers(n_agents))
+        senders = sorted(rng.choice([a for a in range(n_agents) if a != i],
+                                    int(rng.integers(1, n_agents)), replace=False).tolist())
+        z_k = rng.integers(-1, n_agents, (len(senders), n_tasks))
+        y_k = np.where(z_k >= 0, rng.choice([-2.0, -1.0, 0.0], z_k.shape), 0.0)
+        s_k = rng.choice([3.0, 4.0, 5.0], (len(senders), n_agents))
+        z = rng.integers(-1, n_agents, n_tasks)
+        y = np.where(z >= 0, rng.choice([-2.0, -1.0, 0.0], n_tasks), 0.0)
+        copy = rng.random(n_tasks) < 0.3  # some tasks where a sender and receiver agree
+        z[copy], y[copy] = z_k[0][copy], y_k[0][copy]
+        before = rng.choice([3.0, 4.0, 5.0], n_agents)
+        gone = rng.random(n_agents) < 0.2
+        want_z, want_y = z.copy(), y.copy()
+        _merge_sender_by_sender(i, senders, z_k, y_k, s_k, want_z, want_y, before, gone)
+        merge_senders(i, senders, z_k, y_k, s_k, z, y, before, gone)
+        assert np.array_equal(z, want_z) and np.array_equal(y, want_y)
+        assert np.array_equal(np.signbit(y), np.signbit(want_y))
+
+
+def test_no_cell_reads_the_beats_bit_where_a_holder_is_nobody():
+    """What lets :func:`merge_senders` skip masking it: sender classes I and NONE and
+    receiver classes K and NONE decide the same whichever way the bit falls."""
+    for sender in range(4):
+        for receiver in range(5):
+            if sender in (1, 2) or receiver in (0, 2):
+                cell = _TABLE[sender * 5 + receiver]
+                assert np.array_equal(cell[0::2], cell[1::2]), (sender, receiver)
+
+
+def test_a_bid_wins_exactly_above_its_floor():
+    rng = np.random.default_rng(2)
+    values = np.array([-3.0, -1.0, -0.0, 0.0, 2.0, np.nextafter(-1.0, -np.inf)])
+    for _ in range(200):
+        agent = int(rng.integers(4))
+        z = rng.integers(-1, 4, 30)
+        y = np.where(z >= 0, rng.choice(values, 30), 0.0)
+        bids = rng.choice(values, 30)
+        want = (z != agent) & outbids_many(bids, agent, y, z)
+        assert np.array_equal(bids > win_floors(agent, y, z), want)

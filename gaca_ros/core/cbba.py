@@ -96,6 +96,20 @@ def outbids_many(bids: np.ndarray | float, agent: int | np.ndarray, y: np.ndarra
     return (z == UNASSIGNED) | (bids > y) | ((bids == y) & (agent < z))
 
 
+def win_floors(agent: int, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Per task, the largest bid with which ``agent`` would not win it: a bid wins exactly
+    when it exceeds its floor (:func:`outbids_many` as one comparison).
+
+    Unassigned tasks have floor ``-inf``, the agent's own ``+inf`` (not to be bid on
+    again); a holder with a higher index loses ties, so its floor is the float just below
+    its bid (for finite floats ``b >= y`` is ``b > nextafter(y, -inf)``).
+    """
+    floor = np.where(z > agent, np.nextafter(y, -np.inf), y)
+    floor[z == UNASSIGNED] = -np.inf
+    floor[z == agent] = np.inf
+    return floor
+
+
 def table_action(
     i: int,
     k: int,
@@ -195,6 +209,63 @@ def table_actions(i: int, k: int, z_k: np.ndarray, y_k: np.ndarray, z_i: np.ndar
     cond = (beats.astype(np.intp) + 2 * (s_k[mine] > s_i[mine])
             + 4 * (s_k[theirs] > s_i[theirs]) + 8 * (s_i[theirs] > s_k[theirs]))
     return _TABLE[sender * 5 + receiver, cond]
+
+
+#: :data:`_TABLE` flattened for index arithmetic, with a fifth sender class whose cells are
+#: all ``LEAVE``: claims naming an agent presumed gone (:func:`merge_senders`).
+_GONE = 4
+_FLAT = np.concatenate((_TABLE.ravel(), np.full(5 * 16, LEAVE, dtype=np.int8)))
+
+
+def merge_senders(i: int, senders: Sequence[int], z_k: np.ndarray, y_k: np.ndarray,
+                  s_k: np.ndarray, z: np.ndarray, y: np.ndarray, before: np.ndarray,
+                  gone: np.ndarray) -> None:
+    """Table 1 against one round's senders, in their order, into receiver ``i``'s ``z``
+    and ``y`` (in place); row ``n`` of ``z_k``/``y_k``/``s_k`` is sender ``senders[n]``.
+
+    ``before`` are the receiver's timestamps at the start of the round, against which every
+    sender of the round is judged (the synchronous form of the consensus): merged after
+    each sender instead, the first sender's stamps would make no later sender of the round
+    look fresher, and a stale claim that only a later neighbour could dislodge would be left
+    forever (see ``docs/cbba.md``). ``gone`` marks the agents presumed gone on the freshest
+    news of the round; a claim naming one is left alone: its sender will drop it as soon as
+    it notices too. Tasks where sender and receiver agree keep their values.
+
+    Of what :func:`table_actions` works out per sender and task only the receiver's (z, y)
+    changes from one sender to the next, so the sender's view of each task and its
+    freshness, and per sender and possible holder the receiver's class and freshness bit,
+    are computed for all senders at once; a sender then costs one lookup over its tasks.
+    The "beats" bit is not masked where a holder is nobody: no cell of the table reads it.
+    """
+    rows = np.arange(s_k.shape[0])
+    who = np.asarray(senders, dtype=np.intp)
+    theirs = np.maximum(z_k, 0)
+    view = np.full(z_k.shape, _M, dtype=np.intp)
+    view[z_k == UNASSIGNED] = _NONE
+    view[z_k == i] = _I
+    view[z_k == who[:, None]] = _K
+    third = np.where(view == _M, 16, 0)  # a receiver holding the sender's m is class _M
+    view[(z_k != UNASSIGNED) & gone[theirs]] = _GONE
+    news = np.take_along_axis(s_k, theirs, axis=1)
+    sender_part = view * 80 + 4 * (news > before[theirs]) + 8 * (before[theirs] > news)
+    fresh = 2 * (s_k > before)  # the sender's news of the receiver's holder is fresher
+    holder_part = np.hstack((fresh[:, :1] + _NONE * 16, fresh + _N * 16))  # z + 1 indexes
+    holder_part[:, i + 1] = fresh[:, i] + _I * 16
+    holder_part[rows, who + 1] = fresh[rows, who] + _K * 16
+    taken = np.where(z_k != UNASSIGNED, y_k, 0.0)
+    for n in rows:
+        zk, yk = z_k[n], y_k[n]
+        same = z == zk
+        differ = ~same | (yk != y)
+        if not differ.any():
+            continue
+        beats = (yk > y) | ((yk == y) & (zk < z))
+        code = _FLAT[sender_part[n] + holder_part[n].take(z + 1) + beats - third[n] * same]
+        update = (code == UPDATE) & differ
+        reset = code == RESET
+        np.copyto(z, zk, where=update)
+        np.copyto(y, taken[n], where=update)
+        z[reset], y[reset] = UNASSIGNED, 0.0
 
 
 def minsum_scores(start_to_task: np.ndarray, task_dist: np.ndarray, path: Sequence[int],
@@ -305,7 +376,8 @@ class CbbaAgent:
         self._s = np.zeros(world.n_agents, dtype=np.float64)
         self._bundle: list[int] = []  # tasks in the order they were bid on
         self._path: list[int] = []  # the same tasks in visiting order
-        self._detours: MinsumDetours | None = None  # min-sum scores of _path
+        self._detours: MinsumDetours | None = None  # min-sum scores of _path, kept in step
+        self._all_tasks = np.arange(world.n_tasks)
         self._round = 0
         self._joined = 0  # the round (on the shared clock) before this instance's first
         self._last_plan: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
@@ -324,24 +396,24 @@ class CbbaAgent:
         self._round += 1
         self._s[self.agent_id] = self._round
         self._release_gone()
-        i, z, y = self.agent_id, self._z, self._y
+        floor = win_floors(self.agent_id, self._y, self._z)
         while self.max_bundle is None or len(self._bundle) < self.max_bundle:
-            cap = y[self._bundle[-1]] if self._bundle else np.inf
-            reachable = np.flatnonzero((z != i) & outbids_many(cap, i, y, z))
-            if reachable.size == 0:
-                return
-            scores, positions = self._marginal_scores(reachable)
+            cap = self._y[self._bundle[-1]] if self._bundle else np.inf
+            tasks, scores, positions = self._marginal_scores(floor, cap)
             bids = np.minimum(scores, cap)
-            wins = outbids_many(bids, i, y[reachable], z[reachable])
-            if not wins.any():
+            winning = np.where(bids > floor[tasks], scores, -np.inf)
+            if winning.size == 0:
                 return
-            best = int(np.argmax(np.where(wins, scores, -np.inf)))  # lowest task on ties
-            task = int(reachable[best])
+            best = int(np.argmax(winning))  # lowest task on ties
+            if winning[best] == -np.inf:
+                return
+            task = int(tasks[best])
             if self._detours is not None:
                 self._detours.insert(int(positions[best]), task)
             self._path.insert(int(positions[best]), task)
             self._bundle.append(task)
-            z[task], y[task] = i, float(bids[best])
+            self._z[task], self._y[task] = self.agent_id, float(bids[best])
+            floor[task] = np.inf
 
     def _gone(self, news: np.ndarray) -> np.ndarray:
         """Mask of agents whose latest news (timestamps ``news``) is over ``lost_after``
@@ -357,13 +429,19 @@ class CbbaAgent:
             self._z[held], self._y[held] = UNASSIGNED, 0.0
             self._restart_count()
 
-    def _marginal_scores(self, tasks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _marginal_scores(self, floor: np.ndarray,
+                         cap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(tasks, score, position)``: every task for the min-sum score (its table holds
+        them all anyway), the tasks the capped bid could still win for the discounted one
+        (whose scores cost a table each)."""
         start, dist = self.world.agent_dist[self.agent_id], self.world.task_dist
         if self._discount is None:
-            if self._detours is None or self._detours.path != self._path:
-                self._detours = MinsumDetours(start, dist, self._path)  # released since
-            return self._detours.scores(tasks)
-        return discounted_log_gains(start, dist, self._path, tasks, **self._discount)
+            if self._detours is None:  # first bid, or tasks released since
+                self._detours = MinsumDetours(start, dist, self._path)
+            return (self._all_tasks, *self._detours.scores())
+        tasks = np.flatnonzero(cap > floor)
+        return (tasks, *discounted_log_gains(start, dist, self._path, tasks,
+                                             **self._discount))
 
     def outgoing_state(self) -> AgentState:
         return AgentState(
@@ -380,22 +458,24 @@ class CbbaAgent:
         States from non-neighbours, from itself or from another algorithm are ignored; a
         sender heard twice counts once (its latest step). Senders are processed in index
         order so the outcome never depends on arrival order, each against the timestamps
-        held before the round (:meth:`_merge`); the timestamps become the maximum over the
+        held before the round (:func:`merge_senders`); the timestamps become the maximum over the
         receiver and every sender first, as that is also the freshest news of who is gone.
         Agreement counts once every neighbour not presumed gone has been heard since the
         previous count (see :meth:`converged`).
         """
         heard = self._neighbour_states(states)
         self._catch_up(heard)
-        agree = all(np.array_equal(st.z, self._z) and np.array_equal(st.y, self._y)
-                    for st in heard)
         before = self._s.copy()
-        for state in heard:
-            np.maximum(self._s, state.s, out=self._s)
-            self._s[state.sender] = self._round
-        gone = self._gone(self._s)
-        for state in heard:
-            self._merge(state, before, gone)
+        agree = True
+        if heard:
+            z_k, y_k, s_k = (np.array([getattr(st, key) for st in heard])
+                             for key in ("z", "y", "s"))
+            agree = bool((z_k == self._z).all() and (y_k == self._y).all())
+            for state in heard:
+                np.maximum(self._s, state.s, out=self._s)
+                self._s[state.sender] = self._round
+            merge_senders(self.agent_id, [st.sender for st in heard], z_k, y_k, s_k,
+                          self._z, self._y, before, self._gone(self._s))
         self._release_outbid()
         plan = (tuple(self._bundle), tuple(self._path))
         if plan != self._last_plan or not agree:
@@ -439,31 +519,6 @@ class CbbaAgent:
                 latest[state.sender] = state
         return [latest[k] for k in sorted(latest)]
 
-    def _merge(self, state: AgentState, before: np.ndarray, gone: np.ndarray) -> None:
-        """Apply Table 1 for every task where the sender's (z, y) differs.
-
-        ``before`` are the receiver's timestamps at the start of the round, against which
-        every sender of the round is judged (the synchronous form of the consensus): merged
-        after each sender instead, the first sender's stamps would make no later sender of
-        the round look fresher, and a stale claim that only a later neighbour could dislodge
-        would be left forever (see ``docs/cbba.md``). ``gone`` marks the agents presumed
-        gone on the freshest news of the round; a claim naming one is ignored: its sender
-        will drop it as soon as it notices too. Tasks where both agree need no rule: every
-        row of the table leaves them as they are.
-        """
-        z, y = self._z, self._y
-        differ = np.flatnonzero((state.z != z) | (state.y != y))
-        if differ.size == 0:
-            return
-        z_k, y_k = state.z[differ], state.y[differ]
-        code = table_actions(self.agent_id, state.sender, z_k, y_k, z[differ], y[differ],
-                             state.s, before)
-        code[(z_k != UNASSIGNED) & gone[np.maximum(z_k, 0)]] = LEAVE
-        update, reset = differ[code == UPDATE], differ[code == RESET]
-        z[update] = z_k[code == UPDATE]
-        y[update] = np.where(z[update] != UNASSIGNED, y_k[code == UPDATE], 0.0)
-        z[reset], y[reset] = UNASSIGNED, 0.0
-
     def _release_outbid(self) -> None:
         """Drop the first task this agent no longer wins and every task bid after it.
 
@@ -480,6 +535,7 @@ class CbbaAgent:
         self._bundle = self._bundle[:lost]
         kept = set(self._bundle)
         self._path = [j for j in self._path if j in kept]
+        self._detours = None
 
     # -- results ------------------------------------------------------------------------
 

@@ -58,10 +58,11 @@ class MinsumDetours:
     whole ``(len(path) + 1, N_t)`` detour table each time made phase 1 quadratic in the
     bundle. An insertion at position ``p`` only replaces the table row of the edge it cuts
     by the rows of the two edges it makes, so this class keeps the rows (one per edge, in
-    insertion order), each task's least detour and the row holding it, and touches only
-    the tasks whose least detour was on the cut edge. Every row is the very expression
-    :func:`insertion_geometry` evaluates and ties still go to the earliest position, so the
-    scores and positions are bit-for-bit those of :func:`gaca_ros.core.cbba.minsum_scores`.
+    insertion order, with their path order alongside), each task's least detour and its
+    position, and rescans the whole table only for the tasks whose least detour was on the
+    cut edge. Every row is the very expression :func:`insertion_geometry` evaluates and a
+    tie goes to the earliest position (the least ``(detour, position)`` pair), so scores and
+    positions are bit-for-bit those of :func:`gaca_ros.core.cbba.minsum_scores`.
     """
 
     def __init__(self, start_to_task: np.ndarray, task_dist: np.ndarray,
@@ -72,15 +73,15 @@ class MinsumDetours:
         n_tasks = start_to_task.shape[0]
         self._rows = np.empty((detour.shape[0] + n_tasks, n_tasks))  # room for every insert
         self._rows[:detour.shape[0]] = detour
-        self._used = detour.shape[0]
-        self._order = list(range(detour.shape[0]))  # row per path position
-        self._position = np.arange(self._rows.shape[0])  # path position per row
-        self._best_row = np.argmin(detour, axis=0)
-        self._best = detour[self._best_row, np.arange(n_tasks)]
+        self._order = np.arange(self._rows.shape[0])  # row of each path position
+        self._edges = detour.shape[0]  # positions in use: len(path) + 1
+        self._position = np.argmin(detour, axis=0)  # of each task's least detour
+        self._best = detour[self._position, np.arange(n_tasks)]
 
-    def scores(self, tasks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(score, position)`` of ``tasks``, as ``cbba.minsum_scores`` on :attr:`path`."""
-        return -self._best[tasks], self._position[self._best_row[tasks]]
+    def scores(self, tasks: np.ndarray | slice = slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """``(score, position)`` of ``tasks`` (default: all), as ``cbba.minsum_scores`` on
+        :attr:`path`; valid until the next :meth:`insert`."""
+        return -self._best[tasks], self._position[tasks]
 
     def _edge_row(self, before: int | None, after: int | None) -> np.ndarray:
         """Detours of every task into the edge ``before -> after`` (``None``: the start /
@@ -92,27 +93,34 @@ class MinsumDetours:
         return np.maximum(reach + (self._dist[after] - leg), 0.0)
 
     def insert(self, position: int, task: int) -> None:
-        """Put ``task`` into the path before ``path[position]`` (append at the end)."""
+        """Put ``task`` into the path before ``path[position]`` (append at the end).
+
+        The cut edge's row becomes the first new edge (position ``position``), the second
+        new edge (``position + 1``) takes a fresh row and every later edge moves one down.
+        A task whose least detour was elsewhere compares it with the two new rows only.
+        """
         before = self.path[position - 1] if position > 0 else None
         after = self.path[position] if position < len(self.path) else None
         self.path.insert(position, task)
-        cut = self._order[position]
-        made = self._used
-        self._used += 1
-        self._rows[cut] = self._edge_row(before, task)  # same position as the cut edge
-        self._rows[made] = self._edge_row(task, after)
-        self._order.insert(position + 1, made)
-        self._position[self._order[position + 1:]] = np.arange(position + 1, len(self._order))
-        lost = np.flatnonzero(self._best_row == cut)
-        for row in (cut, made):
-            value = self._rows[row]
-            better = (value < self._best) | ((value == self._best)
-                                             & (self._position[row]
-                                                < self._position[self._best_row]))
-            self._best_row[better], self._best[better] = row, value[better]
-        if lost.size:
-            order = np.asarray(self._order)
-            table = self._rows[order][:, lost]
-            first = np.argmin(table, axis=0)
-            self._best_row[lost] = order[first]
-            self._best[lost] = table[first, np.arange(lost.size)]
+        made, order = self._edges, self._order
+        self._edges += 1
+        first, second = self._edge_row(before, task), self._edge_row(task, after)
+        self._rows[order[position]] = first
+        self._rows[made] = second
+        order[position + 2:made + 1] = order[position + 1:made]  # numpy copies overlaps
+        order[position + 1] = made
+        at, best = self._position, self._best
+        lost = at == position  # least detour on the cut edge: rescanned below
+        later = at > position
+        at += later
+        pick_second = second < first  # a tie goes to the earlier edge
+        new = np.where(pick_second, second, first)
+        better = (new < best) | ((new == best) & later)
+        np.copyto(best, new, where=better)
+        np.copyto(at, position + pick_second, where=better)
+        if lost.any():
+            cols = np.flatnonzero(lost)
+            table = self._rows[order[:made + 1, None], cols]  # in path order
+            least = np.argmin(table, axis=0)
+            at[cols] = least
+            best[cols] = table[least, np.arange(cols.size)]
