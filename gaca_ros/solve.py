@@ -111,8 +111,16 @@ def _solve_pyvrp(world: World, settings: RunSettings) -> RunResult:
     return run
 
 
+def _solve_cluster(world: World, settings: RunSettings) -> RunResult:
+    # k-means, Hungarian matching, refined routes: the clustering pipeline baseline.
+    from gaca_ros.oracle.cluster import solve_cluster
+
+    return solve_cluster(world, seed=settings.seed)
+
+
 #: label -> solver. Adding a centralized reference is one entry; its label takes no suffix.
-CENTRALIZED: dict[str, CentralizedSolver] = {ORACLE_LABEL: _solve_milp, "pyvrp": _solve_pyvrp}
+CENTRALIZED: dict[str, CentralizedSolver] = {ORACLE_LABEL: _solve_milp, "pyvrp": _solve_pyvrp,
+                                             "cluster": _solve_cluster}
 
 
 # -- labels -----------------------------------------------------------------------------------

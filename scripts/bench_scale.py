@@ -2,8 +2,9 @@
 """Large-team benchmark: decentralized modes side by side with centralized references.
 
 Per size (robots x tasks; the paper sizes draw their task counts as the paper does) and
-world: GACA (+refine, +exchange, +exchange +refine), CBBA min-sum, PyVRP for 1 s and 10 s,
-and the MILP oracle with ``--oracle-limit``. The best known cost of a world is the oracle's
+world: GACA (+refine, +exchange, +exchange +refine), CBBA min-sum, cluster first route
+second (k-means, Hungarian matching, refined routes), PyVRP for 1 s and 10 s, and the MILP
+oracle with ``--oracle-limit``. The best known cost of a world is the oracle's
 when it proves optimality within its limit, else the cheapest centralized run (PyVRP, the
 oracle's unproven incumbent). Printed per size and
 method: percent of the best known (median, IQR, 5th percentile), seconds per world and per
@@ -73,6 +74,15 @@ def _pyvrp(limit: float) -> Method:
     return run
 
 
+def _cluster(world: World, args: argparse.Namespace) -> dict[str, Any]:
+    from gaca_ros.oracle.cluster import solve_cluster
+
+    started = time.process_time()
+    result = solve_cluster(world, seed=0)
+    return {"cost": result.cost, "converged": True, "seconds": result.seconds,
+            "cpu": time.process_time() - started}
+
+
 def _oracle(world: World, args: argparse.Namespace) -> dict[str, Any]:
     from gaca_ros.oracle import solve_optimal
 
@@ -87,6 +97,7 @@ METHODS: dict[str, tuple[bool, Method]] = {
     "gaca +exchange": (False, _decentralized("gaca", {"exchange": True}, False)),
     "gaca +exchange +refine": (False, _decentralized("gaca", {"exchange": True}, True)),
     "cbba-minsum": (False, _decentralized("cbba", {"score": "minsum"}, False)),
+    "cluster": (True, _cluster),
     "pyvrp 1 s": (True, _pyvrp(1.0)),
     "pyvrp 10 s": (True, _pyvrp(10.0)),
     "milp": (True, _oracle),
