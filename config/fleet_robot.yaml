@@ -5,6 +5,7 @@
     robot_id: 0
     robot_ids: []
     algorithm: gaca
+    exchange: false
     pose_topic: pose
     pose_type: pose_stamped
     goal_tolerance: 0.05

@@ -1,10 +1,11 @@
 """One online scenario, the product beside its baselines: what ``gaca online`` writes.
 
 Outside ``gaca_ros.core`` because the hindsight baseline calls the MILP oracle (PuLP). The
-product is the chosen algorithm in the online simulator; the baselines, run on the same
-scenario in the same call, are the greedy dispatcher, the same algorithm with re-allocation
-off, and hindsight (every task known at t = 0 to the robots present at t = 0, solved by the
-same allocator and by the MILP oracle).
+product is the chosen algorithm in the online simulator (a decentralized allocator, greedy,
+or central re-planning by PyVRP or the MILP, ``online_central``); the baselines, run on the
+same scenario in the same call, are the greedy dispatcher, the same algorithm with
+re-allocation off, central re-planning when asked for, and hindsight (every task known at
+t = 0 to the robots present at t = 0, solved by the same allocator and by the MILP oracle).
 """
 
 from __future__ import annotations
@@ -13,12 +14,13 @@ import json
 import time
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 from gaca_ros.core.online.robot import OnlineSettings
 from gaca_ros.core.online.scenario import Scenario
 from gaca_ros.core.online.sim import OnlineRun, hindsight_world, run_online, summarize
 from gaca_ros.core.simulator import simulate
+from gaca_ros.online_central import CENTRAL, central_factory
 
 #: Files ``gaca online`` writes into its output directory (and may overwrite there).
 OUTPUT_FILES = ("events.jsonl", "summary.json", "trajectories.png", "timeline.png")
@@ -60,24 +62,43 @@ def _ratio(summary: dict[str, Any], reference: float | None) -> float | None:
     return round(summary["distance"]["total"] / reference, 6)
 
 
+def run_method(scenario: Scenario, algorithm: str, settings: OnlineSettings, *,
+               options: Mapping[str, Any] | None = None, central_time_limit: float = 2.0,
+               solver: str = "cbc") -> OnlineRun:
+    """One online run of ``algorithm``: decentralized, greedy or central re-planning
+    (:data:`~gaca_ros.online_central.CENTRAL`, each epoch's solve bounded by
+    ``central_time_limit`` seconds)."""
+    if algorithm in CENTRAL:
+        factory = central_factory(algorithm, central_time_limit, solver)
+        return run_online(scenario, algorithm, settings=settings, allocator_factory=factory)
+    return run_online(scenario, algorithm, settings=settings, options=options)
+
+
 def evaluate(scenario: Scenario, algorithm: str, *, settings: OnlineSettings | None = None,
              options: Mapping[str, Any] | None = None, milp: bool = True,
-             time_limit: float = 10.0, solver: str = "cbc"
-             ) -> tuple[OnlineRun, dict[str, Any]]:
-    """Run the product and every baseline; the product's run and the ``summary.json``."""
+             time_limit: float = 10.0, solver: str = "cbc", central: Sequence[str] = (),
+             central_time_limit: float = 2.0) -> tuple[OnlineRun, dict[str, Any]]:
+    """Run the product and every baseline; the product's run and the ``summary.json``.
+    ``central`` names central re-planning baselines (``pyvrp``, ``milp``) to run beside."""
     settings = settings or OnlineSettings()
-    product = run_online(scenario, algorithm, settings=settings, options=options)
+    limits = {"central_time_limit": central_time_limit, "solver": solver}
+    product = run_method(scenario, algorithm, settings, options=options, **limits)
     runs = {"greedy": product if algorithm == "greedy"
             else run_online(scenario, "greedy", settings=settings)}
     if algorithm != "greedy":
         off = OnlineSettings(**{**asdict(settings), "reallocate": False})
-        runs["no_reallocation"] = run_online(scenario, algorithm, settings=off,
-                                             options=options)
-    allocator = algorithm if algorithm != "greedy" else "gaca"
+        runs["no_reallocation"] = run_method(scenario, algorithm, off, options=options,
+                                             **limits)
+    for name in central:
+        runs[f"central_{name}"] = product if name == algorithm else run_method(
+            scenario, name, settings, **limits)
+    allocator = algorithm if algorithm not in ("greedy", *CENTRAL) else "gaca"
     reference = hindsight(scenario, allocator, milp=milp, time_limit=time_limit,
                           solver=solver, options=options)
     summary: dict[str, Any] = {"scenario": scenario.name, "algorithm": algorithm,
                                "settings": asdict(settings), **summarize(product)}
+    if options:
+        summary["options"] = dict(options)
     summary["ratio_to_hindsight"] = _ratio(summary, reference["distance"])
     baselines: dict[str, Any] = {}
     for name, run in runs.items():

@@ -24,6 +24,7 @@ ARGUMENTS = (
     ("time_scale", "10.0", "Simulated seconds per wall second (sim:=true)."),
     ("use_sim_time", "true", "Robots on /clock (set false with a real fleet)."),
     ("algorithm", "gaca", "Allocator of each epoch: gaca or cbba."),
+    ("exchange", "false", "Every robot runs the exchange phase after each epoch's auction."),
 )
 
 
@@ -40,7 +41,8 @@ def _fleet(context):
         ids = list(range(int(value["robots"])))
     actions = [Node(package="gaca_ros", executable="robot", namespace=f"robot_{i}",
                     parameters=[{"mode": "fleet", "robot_id": i, "use_sim_time": sim_time,
-                                 "algorithm": value["algorithm"]}],
+                                 "algorithm": value["algorithm"],
+                                 "exchange": value["exchange"].lower() == "true"}],
                     output="screen", emulate_tty=True) for i in ids]
     if sim:
         actions.append(Node(package="gaca_ros", executable="fleet_sim", output="screen",

@@ -3,10 +3,11 @@
 
 Per robot count (default 5, 10, 20): ``--scenarios`` generated scenarios (3-4 tasks per
 robot, half released at 0, the rest a Poisson stream over the horizon; the first
-``--faulty`` of them with one kill and one join). Every scenario runs GACA online, GACA with
-re-allocation off, CBBA online and the greedy dispatcher; hindsight is the MILP optimum of
-all tasks at t = 0 (the best allocation found where the MILP does not prove within its
-time limit). Prints, per size and method: lost / duplicated tasks, distance ratio to
+``--faulty`` of them with one kill and one join). Every scenario runs GACA online (gaca+x:
+with the exchange phase), GACA with re-allocation off, CBBA online, the greedy dispatcher
+and central re-planning by PyVRP at every epoch (``--methods``); hindsight is the MILP
+optimum of all tasks at t = 0 (the best allocation found where the MILP does not prove
+within its time limit). Prints, per size and method: lost / duplicated tasks, distance ratio to
 hindsight (median, p95), share of scenarios beating greedy, task wait (median of the
 scenario medians, p95 of all waits), epochs, iterations per epoch, what re-allocation
 buys; then the CPU of an epoch at 20 robots x 80 open tasks against a static allocation of
@@ -31,26 +32,31 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gaca_ros.core.online import (OnlineSettings, Scenario, Task, hindsight_world,  # noqa: E402
-                                  random_scenario, run_online, summarize)
+                                  random_scenario, summarize)
 from gaca_ros.core.online.sim import RobotFleet, simulate_online  # noqa: E402
 from gaca_ros.core.simulator import simulate  # noqa: E402
-from gaca_ros.online_eval import hindsight  # noqa: E402
+from gaca_ros.online_eval import hindsight, run_method  # noqa: E402
 
-METHODS = ("gaca", "gaca-off", "cbba", "greedy")
+#: label -> (algorithm, re-allocation, allocator options)
+METHODS: dict[str, tuple[str, bool, dict[str, Any]]] = {
+    "gaca": ("gaca", True, {}), "gaca+x": ("gaca", True, {"exchange": True}),
+    "gaca-off": ("gaca", False, {}), "cbba": ("cbba", True, {}),
+    "greedy": ("greedy", True, {}), "pyvrp": ("pyvrp", True, {})}
 
 
-def one(job: tuple[int, int, int, int, float]) -> dict[str, Any]:
+def one(job: tuple[int, int, int, int, float, tuple[str, ...]]) -> dict[str, Any]:
     """Every method on one scenario; the figures the table needs."""
-    n, k, faulty, seed, time_limit = job
+    n, k, faulty, seed, time_limit, methods = job
     scenario = random_scenario(n, seed=seed, index=k, kills=int(k < faulty),
                                joins=int(k < faulty))
     out: dict[str, Any] = {"size": n, "index": k}
     reference = hindsight(scenario, "gaca", time_limit=time_limit)
     out["hindsight"] = reference["distance"]
     out["proved"] = reference["proved"]
-    for method in METHODS:
-        algorithm, _, off = method.partition("-")
-        run = run_online(scenario, algorithm, settings=OnlineSettings(reallocate=not off))
+    for method in methods:
+        algorithm, reallocate, options = METHODS[method]
+        run = run_method(scenario, algorithm, OnlineSettings(reallocate=reallocate),
+                         options=options, solver="highs")
         figures = summarize(run)
         waits = [e["time"] - scenario.task_by_id[e["task"]].release
                  for e in run.events if e["event"] == "done"]
@@ -67,20 +73,20 @@ def _q(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
 
-def table(results: list[dict[str, Any]]) -> None:
+def table(results: list[dict[str, Any]], methods: tuple[str, ...]) -> None:
     print(f"{'robots':>6} {'method':<9} {'lost':>4} {'dup':>4} {'/hind p50':>9} "
           f"{'/hind p95':>9} {'<greedy':>7} {'wait p50':>8} {'wait p95':>8} "
           f"{'epochs':>6} {'it/ep p50':>9} {'it/ep max':>9} {'realloc buys':>12}")
     for n in sorted({r["size"] for r in results}):
         rows = [r for r in results if r["size"] == n]
-        for method in METHODS:
+        for method in methods:
             figs = [r[method] for r in rows]
             ratios = [f["distance"] / r["hindsight"] for f, r in zip(figs, rows)
                       if r["hindsight"]]
             beats = [f["distance"] < r["greedy"]["distance"] - 1e-9 for f, r in zip(figs, rows)]
             iterations = [i for f in figs for i in f["iterations"]]
             buys = ""
-            if f"{method}-off" in METHODS:
+            if f"{method}-off" in methods:
                 saved = [1.0 - r[method]["distance"] / r[f"{method}-off"]["distance"]
                          for r in rows if r[f"{method}-off"]["distance"] > 0]
                 buys = f"{100 * statistics.median(saved):+.1f}% dist"
@@ -93,6 +99,11 @@ def table(results: list[dict[str, Any]]) -> None:
                   f"{statistics.median(f['epochs'] for f in figs):>6.0f} "
                   f"{_q(iterations, 50) if iterations else float('nan'):>9.1f} "
                   f"{max(iterations) if iterations else 0:>9} {buys:>12}")
+        if "pyvrp" in methods:
+            share = {m: statistics.median(r[m]["distance"] / r["pyvrp"]["distance"]
+                                          for r in rows) for m in methods if m != "pyvrp"}
+            central = ", ".join(f"{m} {v:.3f}" for m, v in share.items())
+            print(f"{'':>6} median distance / central re-planning (pyvrp): {central}")
         proved = sum(r["proved"] for r in rows)
         print(f"{'':>6} hindsight proved optimal by the MILP in {proved}/{len(rows)} scenarios")
 
@@ -155,12 +166,14 @@ def main() -> int:
     parser.add_argument("--cpu-repeats", type=int, default=5)
     parser.add_argument("--cpu-only", action="store_true",
                         help="only the epoch CPU comparison")
+    parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS))
     args = parser.parse_args()
     if args.cpu_only:
         epoch_cpu(args.cpu_repeats, args.seed)
         return 0
     faulty = min(args.faulty, args.scenarios)
-    jobs = [(n, k, faulty, args.seed, args.time_limit)
+    methods = tuple(args.methods) if "greedy" in args.methods else (*args.methods, "greedy")
+    jobs = [(n, k, faulty, args.seed, args.time_limit, methods)
             for n in args.sizes for k in range(args.scenarios)]
     started = time.perf_counter()
     results = []
@@ -173,8 +186,9 @@ def main() -> int:
     print(f"{args.scenarios} scenarios per size ({faulty} with a kill and a join), "
           f"seed {args.seed}; -off = re-allocation off; ratios to hindsight; "
           f"'<greedy' = share of scenarios with less distance than greedy; wait in s")
-    table(results)
-    epoch_cpu(args.cpu_repeats, args.seed)
+    table(results, methods)
+    if args.cpu_repeats:
+        epoch_cpu(args.cpu_repeats, args.seed)
     print(f"\n({time.perf_counter() - started:.0f} s)")
     return 0
 

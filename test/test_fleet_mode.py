@@ -14,7 +14,7 @@ from gaca_ros.core.online.robot import EVENT_KINDS, OnlineRobot, OnlineSettings
 from gaca_ros.core.online.scenario import Task, scenario_from_dict
 from gaca_ros.ros import params, topics
 from gaca_ros.ros.fleet_mode import wire
-from gaca_ros.ros.fleet_mode.config import FLEET_ROBOT
+from gaca_ros.ros.fleet_mode.config import FLEET_ROBOT, fleet_options
 from gaca_ros.ros.fleet_mode.feeder_node import parse_cancels, timeline
 from gaca_ros.ros.fleet_mode.gate import RoundGate
 from gaca_ros.ros.fleet_mode.motion import Body
@@ -290,6 +290,20 @@ def test_robot_defaults_are_the_online_defaults():
     assert (values["round_time"], values["dropout_timeout"], values["heartbeat"],
             values["discovery_rounds"]) == (online.round_time, online.dropout,
                                             online.heartbeat, online.discovery_rounds)
+
+
+def test_the_exchange_parameter_reaches_every_robot_process(tmp_path):
+    from gaca_ros.ros.fleet_mode.run import FleetModeConfig, fleet_specs
+
+    assert params.defaults(FLEET_ROBOT)["exchange"] is False
+    assert fleet_options(False) == {} and fleet_options(True) == {"exchange": True}
+    scenario = scenario_from_dict(SCENARIO)
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(SCENARIO))
+    for exchange in (False, True):
+        specs = fleet_specs(path, tmp_path, FleetModeConfig(exchange=exchange), scenario)
+        (sim,) = [s for s in specs if "robot_parameters" in s.parameters]
+        assert json.loads(sim.parameters["robot_parameters"])["exchange"] is exchange
 
 
 def test_timeouts_scale_with_the_time_scale():

@@ -28,6 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--algorithm", choices=("gaca", "cbba"), default="gaca",
                    help="allocator of each epoch (default: gaca)")
+    p.add_argument("--exchange", action="store_true",
+                   help="every robot runs the exchange phase after each epoch's auction")
     p.add_argument("--time-scale", type=float, default=10.0, metavar="K",
                    help="simulated seconds per wall second (default: 10)")
     p.add_argument("--robots-per-process", type=int, default=1, metavar="N",
@@ -55,6 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gaca_ros.ros.fleet_mode.config import fleet_options
     from gaca_ros.ros.fleet_mode.report import write_fleet_outputs
     from gaca_ros.ros.fleet_mode.run import FleetModeConfig, run_fleet
     from gaca_ros.ros.fleet_spec import FleetError
@@ -64,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         cancels = tuple(parse_cancels(",".join(args.cancel)))
         settings = OnlineSettings(round_time=args.round_time, tolerance=args.tolerance)
-        config = FleetModeConfig(algorithm=args.algorithm, time_scale=args.time_scale,
+        config = FleetModeConfig(algorithm=args.algorithm, exchange=args.exchange,
+                                 time_scale=args.time_scale,
                                  robots_per_process=args.robots_per_process,
                                  record=args.record, deadline=args.deadline,
                                  timeout=args.timeout, settings=settings, cancels=cancels,
@@ -81,7 +85,8 @@ def run(args: argparse.Namespace) -> int:
            "robots_per_process": args.robots_per_process, "exit": fleet.exit_code,
            "statuses": fleet.observed.get("statuses")}
     _, summary = write_fleet_outputs(args.out, scenario, fleet.observed,
-                                     algorithm=args.algorithm, settings=config.rules, ros=ros)
+                                     algorithm=args.algorithm, settings=config.rules, ros=ros,
+                                     options=fleet_options(args.exchange))
     online = summary["online"]
     print(f"{'run':<8} {'done':>5} {'lost':>5} {'dup':>4} {'distance':>10} {'epochs':>6} "
           f"{'makespan':>9}")

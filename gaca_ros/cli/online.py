@@ -1,8 +1,9 @@
 """``gaca online``: run a scenario in the online simulator beside its baselines.
 
 Writes ``DIR/events.jsonl`` (one event per line, in time order), ``DIR/summary.json`` (the
-product's figures and, under ``baselines``, greedy, re-allocation off and hindsight) and the
-figures ``DIR/trajectories.png`` and ``DIR/timeline.png``; prints a short comparison.
+product's figures and, under ``baselines``, greedy, re-allocation off, central re-planning
+with ``--central`` and hindsight) and the figures ``DIR/trajectories.png`` and
+``DIR/timeline.png``; prints a short comparison.
 Exit code 1 when a task was lost or done twice.
 """
 
@@ -16,6 +17,7 @@ from gaca_ros.cli import UsageError
 from gaca_ros.core.algorithms import ALGORITHMS
 from gaca_ros.core.online.robot import OnlineSettings
 from gaca_ros.core.online.scenario import load_scenario
+from gaca_ros.online_central import CENTRAL
 from gaca_ros.online_eval import OUTPUT_FILES, evaluate, write_outputs
 
 DEFAULTS = OnlineSettings()
@@ -25,8 +27,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("online", help="run a scenario of tasks arriving over time",
                        description=__doc__.split("\n\n")[0])
     p.add_argument("scenario", type=Path, help="scenario file (or a file with one world)")
-    p.add_argument("--algorithm", choices=(*ALGORITHMS, "greedy"), default="gaca",
-                   help="online allocator (default: gaca); greedy is the dispatcher baseline")
+    p.add_argument("--algorithm", choices=(*ALGORITHMS, "greedy", *CENTRAL), default="gaca",
+                   help="online allocator (default: gaca); greedy is the dispatcher baseline, "
+                   "pyvrp and milp re-plan centrally at every epoch")
+    p.add_argument("--exchange", action="store_true",
+                   help="a decentralized exchange phase after every epoch's auction")
+    p.add_argument("--central", nargs="+", choices=CENTRAL, default=[], metavar="SOLVER",
+                   help="central re-planning baselines to run beside (pyvrp, milp)")
+    p.add_argument("--central-time-limit", type=float, default=2.0, metavar="S",
+                   help="time limit of each epoch's central solve (default: 2)")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--round-time", type=float, default=DEFAULTS.round_time, metavar="S",
                    help="seconds per communication round: an epoch of k rounds takes effect "
@@ -74,18 +83,24 @@ def run(args: argparse.Namespace) -> int:
     settings = OnlineSettings(round_time=args.round_time, dropout=args.dropout,
                               heartbeat=min(DEFAULTS.heartbeat, args.dropout / 4),
                               refine=not args.no_refine)
-    options = {"score": args.cbba_score} if args.algorithm == "cbba" else {}
-    if not args.time_limit > 0:
-        raise UsageError("--time-limit must be positive")
+    options: dict[str, Any] = {"score": args.cbba_score} if args.algorithm == "cbba" else {}
+    if args.exchange:
+        if args.algorithm not in ALGORITHMS:
+            raise UsageError(f"--exchange is for decentralized allocators, not {args.algorithm}")
+        options["exchange"] = True
+    for name in ("time_limit", "central_time_limit"):
+        if not getattr(args, name) > 0:
+            raise UsageError(f"--{name.replace('_', '-')} must be positive")
     product, summary = evaluate(scenario, args.algorithm, settings=settings, options=options,
                                 milp=not args.no_milp, time_limit=args.time_limit,
-                                solver=args.solver)
+                                solver=args.solver, central=args.central,
+                                central_time_limit=args.central_time_limit)
     write_outputs(args.out, product, summary)
     hindsight = summary["baselines"]["hindsight"]
     print(f"{'method':<16} {'distance':>10} {'/hind':>7} {'wait p50':>8} {'lost':>5} "
           f"{'dup':>4} {'epochs':>6}")
     print(_row(summary["method"], summary))
-    for name in ("no_reallocation", "greedy"):
+    for name in ("no_reallocation", "greedy", *(f"central_{c}" for c in CENTRAL)):
         if name in summary["baselines"] and name != summary["method"]:
             print(_row(name, summary["baselines"][name]))
     if hindsight["distance"] is not None:

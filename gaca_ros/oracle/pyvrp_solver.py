@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 import pyvrp
-from pyvrp.stop import MaxRuntime
+from pyvrp.stop import MaxIterations, MaxRuntime, MultipleCriteria
 
 from gaca_ros.core.simulator import RunResult
 from gaca_ros.core.world import World
@@ -50,19 +50,28 @@ def problem_data(world: World) -> pyvrp.ProblemData:
     )
 
 
-def solve_pyvrp(world: World, *, time_limit: float = 1.0, seed: int = 0) -> RunResult:
+def solve_pyvrp(world: World, *, time_limit: float = 1.0, seed: int = 0,
+                iterations: int | None = None) -> RunResult:
     """PyVRP's best allocation of ``world`` after ``time_limit`` seconds (the oracle's
-    shape: world, time limit, seed in; a converged :class:`RunResult` out)."""
+    shape: world, time limit, seed in; a converged :class:`RunResult` out), or after
+    ``iterations`` search iterations if that comes first: a count, unlike the clock, gives
+    the same answer on a busy machine."""
     if isinstance(time_limit, bool) or not isinstance(time_limit, (int, float)) \
             or not math.isfinite(time_limit) or time_limit <= 0:
         raise ValueError("time_limit must be a positive number of seconds")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError("seed must be a non-negative integer")
+    if iterations is not None and (isinstance(iterations, bool)
+                                   or not isinstance(iterations, int) or iterations < 1):
+        raise ValueError("iterations must be a positive integer or None")
     started = time.perf_counter()
     routes: list[list[int]] = [[] for _ in range(world.n_agents)]
     searched = 0
+    stop = MaxRuntime(float(time_limit))
+    if iterations is not None:
+        stop = MultipleCriteria([stop, MaxIterations(iterations)])
     if world.n_tasks:
-        result = pyvrp.solve(problem_data(world), MaxRuntime(float(time_limit)), seed=seed,
+        result = pyvrp.solve(problem_data(world), stop, seed=seed,
                              collect_stats=False, display=False)
         if not result.is_feasible():  # cannot happen without capacities or time windows
             raise RuntimeError(f"PyVRP found no feasible allocation of {world.name}")

@@ -40,7 +40,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from gaca_ros.core.algorithms import make_allocator
-from gaca_ros.core.interface import AgentState, Allocator
+from gaca_ros.core.interface import AgentState, Allocator, AllocatorFactory
 from gaca_ros.core.online.scenario import Point, Task
 from gaca_ros.core.refine import refine_route
 from gaca_ros.core.world import World, make_world
@@ -155,11 +155,15 @@ class OnlineRobot:
     def __init__(self, robot_id: int, position: Point, *, algorithm: str = "gaca",
                  options: Mapping[str, Any] | None = None,
                  settings: OnlineSettings | None = None,
-                 world_factory: WorldFactory = default_world_factory) -> None:
+                 world_factory: WorldFactory = default_world_factory,
+                 allocator_factory: AllocatorFactory | None = None) -> None:
         self.robot_id = robot_id
         self.position: Point = (float(position[0]), float(position[1]))
         self.algorithm = algorithm
         self.options = dict(options or {})
+        # an epoch's allocator: ``algorithm`` of core.algorithms unless another is given
+        # (the central re-planning baselines of ``gaca_ros.online_central``)
+        self._allocator_factory = allocator_factory
         self.settings = settings or OnlineSettings()
         self._world_factory = world_factory
         self._tasks: dict[str, Task] = {}
@@ -458,8 +462,10 @@ class OnlineRobot:
         world = self._world_factory(self.spec.key, [rep.start for rep in reports],
                                     [self._tasks[t].position for t in self._epoch_ids])
         self._allocator_world = world
-        self._allocator = make_allocator(self.algorithm, world,
-                                         self.spec.roster.index(self.robot_id), **self.options)
+        index = self.spec.roster.index(self.robot_id)
+        self._allocator = (make_allocator(self.algorithm, world, index, **self.options)
+                           if self._allocator_factory is None
+                           else self._allocator_factory(world, index, **self.options))
         self._cpu += time.process_time() - started
         self.phase = "alloc"
 

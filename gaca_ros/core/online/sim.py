@@ -27,7 +27,7 @@ from typing import Any, Mapping, Protocol
 
 import numpy as np
 
-from gaca_ros.core.interface import AgentState
+from gaca_ros.core.interface import AgentState, AllocatorFactory
 from gaca_ros.core.online.robot import (EpochKey, EpochSpec, Knowledge, OnlineRobot,
                                         OnlineSettings, RobotState)
 from gaca_ros.core.online.scenario import Point, Scenario, Task
@@ -147,10 +147,12 @@ class RobotFleet:
     """The decentralised fleet: one :class:`OnlineRobot` each, every state heard by all."""
 
     def __init__(self, algorithm: str, settings: OnlineSettings,
-                 options: Mapping[str, Any] | None = None) -> None:
+                 options: Mapping[str, Any] | None = None,
+                 allocator_factory: AllocatorFactory | None = None) -> None:
         self.algorithm = algorithm
         self.settings = settings
         self.options = dict(options or {})
+        self.allocator_factory = allocator_factory
         self.robots: dict[int, OnlineRobot] = {}
         self.messages = 0
         self.bytes: int | None = 0
@@ -162,7 +164,8 @@ class RobotFleet:
     def add_robot(self, robot: int, position: Point, now: float) -> None:
         self.robots[robot] = OnlineRobot(robot, position, algorithm=self.algorithm,
                                          options=self.options, settings=self.settings,
-                                         world_factory=self._worlds)
+                                         world_factory=self._worlds,
+                                         allocator_factory=self.allocator_factory)
 
     def remove_robot(self, robot: int, now: float) -> None:
         self._collect(self.robots.pop(robot))
@@ -467,14 +470,17 @@ def summarize(run: OnlineRun) -> dict[str, Any]:
 
 def run_online(scenario: Scenario, algorithm: str = "gaca", *,
                settings: OnlineSettings | None = None,
-               options: Mapping[str, Any] | None = None) -> OnlineRun:
+               options: Mapping[str, Any] | None = None,
+               allocator_factory: AllocatorFactory | None = None) -> OnlineRun:
     """One online run: ``algorithm`` is gaca, cbba (decentralised, per ``settings``) or
-    greedy (the dispatcher baseline)."""
+    greedy (the dispatcher baseline); with ``allocator_factory`` the fleet runs the same
+    epochs with that allocator instead, and ``algorithm`` only names the run."""
     settings = settings or OnlineSettings()
-    if algorithm == "greedy":
+    if algorithm == "greedy" and allocator_factory is None:
         return simulate_online(scenario, GreedyFleet(settings), label="greedy")
     label = algorithm if settings.reallocate else f"{algorithm}-no-reallocation"
-    return simulate_online(scenario, RobotFleet(algorithm, settings, options), label=label)
+    return simulate_online(scenario, RobotFleet(algorithm, settings, options,
+                                                allocator_factory), label=label)
 
 
 def hindsight_world(scenario: Scenario) -> World:

@@ -24,6 +24,8 @@ FLEET_ROBOT: tuple[Param, ...] = table("fleet_robot", {
     "robot_ids": Doc("Run one robot per id in this process, each in its namespace "
                      "/robot_<id>, instead of robot_id alone.", array_of=int),
     "algorithm": Doc("Allocator of each epoch: gaca or cbba."),
+    "exchange": Doc("A decentralized exchange phase after each epoch's auction (every robot "
+                    "of the fleet must set the same)."),
     "pose_topic": Doc("Where the pose comes from (relative: in the robot's namespace); e.g. "
                       "amcl_pose with pose_type pose_with_covariance."),
     "pose_type": Doc("Type of pose_topic: pose_stamped, odometry (nav_msgs/Odometry) or "
@@ -45,6 +47,12 @@ FLEET_ROBOT: tuple[Param, ...] = table("fleet_robot", {
                       "only what nobody holds)."),
     "max_message_bytes": _LIMITS["max_message_bytes"],
 })
+
+def fleet_options(exchange: bool) -> dict[str, bool]:
+    """The epoch allocator's options of a fleet robot: the exchange phase only when set,
+    so a robot without it builds its allocator as it always did."""
+    return {"exchange": True} if exchange else {}
+
 
 FLEET_SIM: tuple[Param, ...] = table("fleet_sim", {
     "scenario_file": Doc("Scenario JSON (robots' starts, speed, joins)."),

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 from gaca_ros.core.online.robot import OnlineSettings
 from gaca_ros.core.online.scenario import Scenario, Task
@@ -50,11 +50,12 @@ def observed_run(scenario: Scenario, observed: dict[str, Any], algorithm: str) -
 
 
 def write_fleet_outputs(out: Path, scenario: Scenario, observed: dict[str, Any], *,
-                        algorithm: str, settings: OnlineSettings,
-                        ros: dict[str, Any]) -> tuple[OnlineRun, dict[str, Any]]:
+                        algorithm: str, settings: OnlineSettings, ros: dict[str, Any],
+                        options: Mapping[str, Any] | None = None
+                        ) -> tuple[OnlineRun, dict[str, Any]]:
     """events.jsonl, summary.json, trajectories.png, timeline.png of the fleet run."""
     run = observed_run(scenario, observed, algorithm)
-    online = run_online(scenario, algorithm, settings=settings)
+    online = run_online(scenario, algorithm, settings=settings, options=options)
     figures = summarize(run)
     cancelled = sorted({e["task"] for e in run.events if e["event"] == "cancelled"})
     figures["lost"] = [t for t in figures["lost"] if t not in cancelled]

@@ -34,7 +34,7 @@ from gaca_ros.core.online.robot import OnlineRobot, OnlineSettings, RobotState
 from gaca_ros.core.online.scenario import Task
 from gaca_ros.ros import params, qos, topics
 from gaca_ros.ros.fleet_mode import wire
-from gaca_ros.ros.fleet_mode.config import FLEET_ROBOT
+from gaca_ros.ros.fleet_mode.config import FLEET_ROBOT, fleet_options
 from gaca_ros.ros.fleet_mode.gate import RoundGate
 from gaca_ros.ros.fleet_mode.poses import pose_reader, pose_stamped, route_markers, route_path
 
@@ -129,6 +129,7 @@ class FleetRobotNode(Node):
         now = self._now()
         if self.robot is None:
             self.robot = OnlineRobot(self.robot_id, point, algorithm=self.params.algorithm,
+                                     options=fleet_options(self.params.exchange),
                                      settings=self.settings)
             self.get_logger().info(f"robot {self.robot_id}: first pose ({point[0]:.2f}, "
                                    f"{point[1]:.2f}); joining the fleet")

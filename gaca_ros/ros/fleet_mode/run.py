@@ -86,8 +86,9 @@ class WallTiming:
 class FleetModeConfig:
     """How ``gaca fleet`` runs a scenario.
 
-    ``algorithm``: gaca or cbba. ``time_scale``: simulated seconds per wall second.
-    ``robots_per_process``: initial robots sharing one process. ``record``: write a bag.
+    ``algorithm``: gaca or cbba; ``exchange``: its exchange phase. ``time_scale``:
+    simulated seconds per wall second. ``robots_per_process``: initial robots sharing one
+    process. ``record``: write a bag.
     ``deadline``: scenario seconds after which the run ends undone (None: derived from
     the scenario). ``timeout``: wall seconds for the whole run (None: none).
     ``settings``: the online rules (round time, dropout, heartbeat, discovery, tolerance,
@@ -98,6 +99,7 @@ class FleetModeConfig:
     """
 
     algorithm: str = "gaca"
+    exchange: bool = False
     time_scale: float = 10.0
     robots_per_process: int = 1
     record: bool = False
@@ -160,7 +162,8 @@ def fleet_specs(scenario_path: Path, directory: Path, config: FleetModeConfig,
     """Sim, feeder and observer (last: its exit ends the run)."""
     scale = config.time_scale
     timing = config.wall.robot(scale, config.settings)
-    robot = {"algorithm": config.algorithm, "goal_tolerance": config.settings.tolerance,
+    robot = {"algorithm": config.algorithm, "exchange": config.exchange,
+             "goal_tolerance": config.settings.tolerance,
              "discovery_rounds": config.settings.discovery_rounds,
              "reallocate": config.settings.reallocate, **timing}
     sim = {"scenario_file": str(scenario_path), "time_scale": float(scale),
