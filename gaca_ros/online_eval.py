@@ -81,7 +81,7 @@ def evaluate(scenario: Scenario, algorithm: str, *, settings: OnlineSettings | N
     """Run the product and every baseline; the product's run and the ``summary.json``.
     ``central`` names central re-planning baselines (``pyvrp``, ``milp``) to run beside."""
     settings = settings or OnlineSettings()
-    limits = {"central_time_limit": central_time_limit, "solver": solver}
+    limits: dict[str, Any] = {"central_time_limit": central_time_limit, "solver": solver}
     product = run_method(scenario, algorithm, settings, options=options, **limits)
     runs = {"greedy": product if algorithm == "greedy"
             else run_online(scenario, "greedy", settings=settings)}

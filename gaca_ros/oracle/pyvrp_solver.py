@@ -67,7 +67,7 @@ def solve_pyvrp(world: World, *, time_limit: float = 1.0, seed: int = 0,
     started = time.perf_counter()
     routes: list[list[int]] = [[] for _ in range(world.n_agents)]
     searched = 0
-    stop = MaxRuntime(float(time_limit))
+    stop: MaxRuntime | MultipleCriteria = MaxRuntime(float(time_limit))
     if iterations is not None:
         stop = MultipleCriteria([stop, MaxIterations(iterations)])
     if world.n_tasks:
