@@ -35,7 +35,7 @@ from gaca_ros.core.online import (OnlineSettings, Scenario, Task, hindsight_worl
                                   random_scenario, summarize)
 from gaca_ros.core.online.sim import RobotFleet, simulate_online  # noqa: E402
 from gaca_ros.core.simulator import simulate  # noqa: E402
-from gaca_ros.online_eval import hindsight, run_method  # noqa: E402
+from gaca_ros.lab.online_eval import hindsight, run_method  # noqa: E402
 
 #: label -> (algorithm, re-allocation, allocator options)
 METHODS: dict[str, tuple[str, bool, dict[str, Any]]] = {

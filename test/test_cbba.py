@@ -10,22 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gaca_ros.core.cbba import (
-    Action,
-    CbbaAgent,
-    MinsumDetours,
-    default_lost_after,
-    discounted_log_gains,
-    insertion_geometry,
-    merge_senders,
-    minsum_scores,
-    outbids,
-    outbids_many,
-    table_action,
-    table_actions,
-    win_floors,
-)
-from gaca_ros.core.cbba import _TABLE
+from gaca_ros.core.cbba.agent import (_TABLE, Action, CbbaAgent, MinsumDetours,
+                                      default_lost_after, discounted_log_gains,
+                                      insertion_geometry, merge_senders, minsum_scores, outbids,
+                                      outbids_many, table_action, table_actions, win_floors)
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, readonly
 from gaca_ros.core.metrics import allocation_problems

@@ -14,7 +14,7 @@ from gaca_ros.core.refine import refine_route
 from gaca_ros.core.world import dump_worlds, make_world
 from gaca_ros.oracle import solve_brute_force
 from gaca_ros.oracle.cluster import kmeans, solve_cluster
-from gaca_ros.solve import RunSettings, parse_label, solve_world
+from gaca_ros.service import RunSettings, parse_label, solve_world
 
 
 def test_kmeans_finds_separated_blobs_and_is_seeded():

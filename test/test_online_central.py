@@ -11,8 +11,8 @@ from gaca_ros.cli import main
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.online import OnlineSettings, random_scenario, run_online, summarize
 from gaca_ros.oracle import solve_optimal
-from gaca_ros.online_central import CentralAllocator, central_factory
-from gaca_ros.online_eval import evaluate, run_method
+from gaca_ros.lab.online_central import CentralAllocator, central_factory
+from gaca_ros.lab.online_eval import evaluate, run_method
 from test_online import done_by, of, scenario
 
 

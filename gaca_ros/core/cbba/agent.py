@@ -1,0 +1,586 @@
+"""CBBA, the Consensus-Based Bundle Algorithm of Choi, Brunet and How (2009), as a baseline.
+
+Each round an agent greedily grows its bundle (phase 1), broadcasts its winners ``z``,
+winning bids ``y`` and timestamps ``s``, and then runs the pairwise consensus table of Choi
+et al. (Table 1) against every neighbour's state (phase 2), releasing any task it was
+outbid on together with everything it added after that task. Every sender of a round is
+judged against the receiver's timestamps as they stood when the round began, and the
+timestamps are merged once, after all of them: the synchronous form of the consensus.
+
+Two scores are offered (``score=``):
+
+More (design notes, measurements): docs/modules.md, ``gaca_ros.core.cbba.agent``.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from enum import Enum
+from functools import lru_cache
+from typing import Sequence
+
+import numpy as np
+
+from gaca_ros.core.algorithms import default_lost_after
+from gaca_ros.core.insertion import MinsumDetours, insertion_geometry
+from gaca_ros.core.interface import UNASSIGNED, AgentState, readonly, validate_state_shape
+from gaca_ros.core.topology import Adjacency, components, hop_distances, world_adjacency
+from gaca_ros.core.world import World
+
+ALGORITHM = "cbba"
+SCORES = ("minsum", "discounted")
+
+#: Discounted-score defaults, as zehuilu/CBBA-Python ships them: reward
+#: ``100 * exp(-0.1 * t)`` at a nominal speed of 2 units per second.
+DEFAULT_LAM = math.exp(-0.1)
+DEFAULT_SPEED = 2.0
+DEFAULT_TASK_VALUE = 100.0
+
+
+class Action(Enum):
+    """What a receiver does with one task after hearing one sender (Choi et al. Table 1)."""
+
+    UPDATE = "update"  # take the sender's winner and bid
+    RESET = "reset"  # forget the winner: nobody holds the task
+    LEAVE = "leave"  # keep what the receiver had
+
+
+def outbids(y_a: float, z_a: int, y_b: float, z_b: int) -> bool:
+    """True when bid ``y_a`` by agent ``z_a`` beats bid ``y_b`` held by ``z_b``.
+
+    Any bid beats "nobody" and "nobody" beats no bid, so scores need not be positive (CBBA
+    traditionally resets to a bid of 0 and needs positive scores); equal bids go to the lower
+    agent index. The comparison is exact, which keeps it a strict total order: a tolerance
+    would make "beats" intransitive and consensus order-dependent.
+    """
+    if z_a == UNASSIGNED:
+        return False
+    if z_b == UNASSIGNED:
+        return True
+    return y_a > y_b or (y_a == y_b and z_a < z_b)
+
+
+def outbids_many(bids: np.ndarray | float, agent: int | np.ndarray, y: np.ndarray,
+                 z: np.ndarray) -> np.ndarray:
+    """:func:`outbids` of ``agent``'s ``bids`` against many held ``(y, z)`` at once
+    (``agent`` may be one bidder per bid; a bid by nobody needs masking by the caller)."""
+    return (z == UNASSIGNED) | (bids > y) | ((bids == y) & (agent < z))
+
+
+def win_floors(agent: int, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Per task, the largest bid with which ``agent`` would not win it: a bid wins exactly
+    when it exceeds its floor (:func:`outbids_many` as one comparison).
+
+    Unassigned tasks have floor ``-inf``, the agent's own ``+inf`` (not to be bid on
+    again); a holder with a higher index loses ties, so its floor is the float just below
+    its bid (for finite floats ``b >= y`` is ``b > nextafter(y, -inf)``).
+    """
+    floor = np.where(z > agent, np.nextafter(y, -np.inf), y)
+    floor[z == UNASSIGNED] = -np.inf
+    floor[z == agent] = np.inf
+    return floor
+
+
+def table_action(
+    i: int,
+    k: int,
+    z_kj: int,
+    y_kj: float,
+    z_ij: int,
+    y_ij: float,
+    s_k: Sequence[float],
+    s_i: Sequence[float],
+) -> Action:
+    """Receiver ``i``'s action on one task after hearing sender ``k`` (Choi et al. Table 1).
+
+    ``z``/``y`` are the sender's and receiver's winner and bid for the task, ``s_k``/``s_i``
+    their timestamp lists: ``s[m]`` is when that agent last heard (directly or through
+    others) from agent ``m``, so ``s_k[m] > s_i[m]`` means "the sender's news of ``m`` is
+    fresher". One task of :func:`table_actions`, which holds the rules.
+    """
+    code = table_actions(i, k, np.array([z_kj]), np.array([y_kj], dtype=float),
+                         np.array([z_ij]), np.array([y_ij], dtype=float),
+                         np.asarray(s_k, dtype=float), np.asarray(s_i, dtype=float))[0]
+    return _ACTIONS[int(code)]
+
+
+#: Codes of :func:`table_actions`, indexing this tuple.
+LEAVE, UPDATE, RESET = 0, 1, 2
+_ACTIONS = (Action.LEAVE, Action.UPDATE, Action.RESET)
+#: Who holds the task, relative to the sender ``k`` and receiver ``i``: the sender's view is
+#: one of k, i, nobody, a third party m; the receiver's one of i, k, nobody, the sender's
+#: m, another third party n.
+_K, _I, _NONE, _M, _N = 0, 1, 2, 3, 4
+
+
+def _table_rule(sender: int, receiver: int, beats: bool, fresh_receiver: bool,
+                fresh_sender: bool, stale_sender: bool) -> int:
+    """One cell of Choi et al.'s Table 1.
+
+    ``beats``: the sender's (winner, bid) outbids the receiver's; ``fresh_receiver``: the
+    sender's news of the receiver's third party (m or n) is fresher; ``fresh_sender`` /
+    ``stale_sender``: its news of its own third party m is fresher / older.
+    """
+    if sender == _K:  # the sender thinks it holds the task
+        if receiver == _I:
+            return UPDATE if beats else LEAVE
+        if receiver in (_K, _NONE):
+            return UPDATE
+        return UPDATE if fresh_receiver or beats else LEAVE
+    if sender == _I:  # the sender thinks the receiver holds it
+        if receiver == _K:
+            return RESET
+        if receiver in (_I, _NONE):
+            return LEAVE
+        return RESET if fresh_receiver else LEAVE
+    if sender == _NONE:  # the sender thinks nobody holds it
+        if receiver == _K:
+            return UPDATE
+        if receiver in (_I, _NONE):
+            return LEAVE
+        return UPDATE if fresh_receiver else LEAVE
+    if receiver == _I:  # the sender thinks a third party m holds it
+        return UPDATE if fresh_sender and beats else LEAVE
+    if receiver == _K:
+        return UPDATE if fresh_sender else RESET
+    if receiver in (_M, _NONE):
+        return UPDATE if fresh_sender else LEAVE
+    if fresh_sender and (fresh_receiver or beats):  # the receiver thinks another n holds it
+        return UPDATE
+    if fresh_receiver and stale_sender:
+        return RESET
+    return LEAVE
+
+
+#: Table 1 as a lookup table: ``[sender * 5 + receiver, beats + 2 fresh_receiver +
+#: 4 fresh_sender + 8 stale_sender]``, so many tasks are decided with one indexing.
+_TABLE = np.array([[_table_rule(sender, receiver, *(bool(c >> b & 1) for b in range(4)))
+                    for c in range(16)]
+                   for sender in range(4) for receiver in range(5)], dtype=np.int8)
+
+
+def table_actions(i: int, k: int, z_k: np.ndarray, y_k: np.ndarray, z_i: np.ndarray,
+                  y_i: np.ndarray, s_k: np.ndarray, s_i: np.ndarray) -> np.ndarray:
+    """Table 1 for many tasks at once: ``LEAVE``/``UPDATE``/``RESET`` codes per task.
+
+    Tasks are independent of each other in the table (only the timestamp lists are shared),
+    so one sender's tasks are decided together: classify who holds each task in either
+    view, evaluate the four conditions, and look the cell up in :data:`_TABLE`.
+    """
+    sender = np.full(z_k.shape, _M, dtype=np.intp)
+    sender[z_k == UNASSIGNED] = _NONE
+    sender[z_k == i] = _I
+    sender[z_k == k] = _K
+    receiver = np.where(z_i == z_k, _M, _N)
+    receiver[z_i == UNASSIGNED] = _NONE
+    receiver[z_i == k] = _K
+    receiver[z_i == i] = _I
+    theirs, mine = np.maximum(z_k, 0), np.maximum(z_i, 0)
+    beats = outbids_many(y_k, z_k, y_i, z_i) & (z_k != UNASSIGNED)
+    cond = (beats.astype(np.intp) + 2 * (s_k[mine] > s_i[mine])
+            + 4 * (s_k[theirs] > s_i[theirs]) + 8 * (s_i[theirs] > s_k[theirs]))
+    return _TABLE[sender * 5 + receiver, cond]
+
+
+#: :data:`_TABLE` flattened for index arithmetic, with a fifth sender class whose cells are
+#: all ``LEAVE``: claims naming an agent presumed gone (:func:`merge_senders`).
+_GONE = 4
+_FLAT = np.concatenate((_TABLE.ravel(), np.full(5 * 16, LEAVE, dtype=np.int8)))
+
+
+def merge_senders(i: int, senders: Sequence[int], z_k: np.ndarray, y_k: np.ndarray,
+                  s_k: np.ndarray, z: np.ndarray, y: np.ndarray, before: np.ndarray,
+                  gone: np.ndarray) -> None:
+    """Table 1 against one round's senders, in their order, into receiver ``i``'s ``z``
+    and ``y`` (in place); row ``n`` of ``z_k``/``y_k``/``s_k`` is sender ``senders[n]``.
+
+    ``before`` are the receiver's timestamps at the start of the round, against which every
+    sender of the round is judged (the synchronous form of the consensus): merged after
+    each sender instead, the first sender's stamps would make no later sender of the round
+    look fresher, and a stale claim that only a later neighbour could dislodge would be left
+    forever (see ``docs/cbba.md``). ``gone`` marks the agents presumed gone on the freshest
+    news of the round; a claim naming one is left alone: its sender will drop it as soon as
+    it notices too. Tasks where sender and receiver agree keep their values.
+
+    Of what :func:`table_actions` works out per sender and task only the receiver's (z, y)
+    changes from one sender to the next, so the sender's view of each task and its
+    freshness, and per sender and possible holder the receiver's class and freshness bit,
+    are computed for all senders at once; a sender then costs one lookup over its tasks.
+    The "beats" bit is not masked where a holder is nobody: no cell of the table reads it.
+    """
+    rows = np.arange(s_k.shape[0])
+    who = np.asarray(senders, dtype=np.intp)
+    theirs = np.maximum(z_k, 0)
+    view = np.full(z_k.shape, _M, dtype=np.intp)
+    view[z_k == UNASSIGNED] = _NONE
+    view[z_k == i] = _I
+    view[z_k == who[:, None]] = _K
+    third = np.where(view == _M, 16, 0)  # a receiver holding the sender's m is class _M
+    view[(z_k != UNASSIGNED) & gone[theirs]] = _GONE
+    news = np.take_along_axis(s_k, theirs, axis=1)
+    sender_part = view * 80 + 4 * (news > before[theirs]) + 8 * (before[theirs] > news)
+    fresh = 2 * (s_k > before)  # the sender's news of the receiver's holder is fresher
+    holder_part = np.hstack((fresh[:, :1] + _NONE * 16, fresh + _N * 16))  # z + 1 indexes
+    holder_part[:, i + 1] = fresh[:, i] + _I * 16
+    holder_part[rows, who + 1] = fresh[rows, who] + _K * 16
+    taken = np.where(z_k != UNASSIGNED, y_k, 0.0)
+    for n in rows:
+        zk, yk = z_k[n], y_k[n]
+        same = z == zk
+        differ = ~same | (yk != y)
+        if not differ.any():
+            continue
+        beats = (yk > y) | ((yk == y) & (zk < z))
+        code = _FLAT[sender_part[n] + holder_part[n].take(z + 1) + beats - third[n] * same]
+        update = (code == UPDATE) & differ
+        reset = code == RESET
+        np.copyto(z, zk, where=update)
+        np.copyto(y, taken[n], where=update)
+        z[reset], y[reset] = UNASSIGNED, 0.0
+
+
+def minsum_scores(start_to_task: np.ndarray, task_dist: np.ndarray, path: Sequence[int],
+                  tasks: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Best ``(score, position)`` per task: score is minus the least open-path detour."""
+    _, detour, _ = insertion_geometry(start_to_task, task_dist, path, tasks)
+    best = np.argmin(detour, axis=0)  # first minimum: earliest position on ties
+    return -detour[best, np.arange(detour.shape[1])], best
+
+
+def discounted_log_gains(
+    start_to_task: np.ndarray,
+    task_dist: np.ndarray,
+    path: Sequence[int],
+    tasks: np.ndarray | None = None,
+    *,
+    lam: float,
+    speed: float,
+    task_value: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Best ``(log marginal gain, position)`` per task under the time-discounted reward.
+
+    Inserting task ``j`` at position ``n`` earns ``A = v * lam ** t_j`` and delays every
+    later task ``k`` by ``delta = detour / speed``, losing
+    ``B = (1 - lam ** delta) * sum_k v * lam ** t_k``. The gain ``A - B`` is evaluated as
+    ``log A + log(1 - exp(log B - log A))`` with ``logaddexp`` for the sum and
+    ``expm1``/``log1p``-style terms, so no power of ``lam`` is ever formed: at 50 units and
+    ``lam = e^-1`` per unit, ``lam ** t`` is 1e-22 and the linear difference ``A - B`` is
+    pure rounding noise, while its logarithm is exact to a few ulps. Positions with no gain
+    score ``-inf``; appending always gains, so every task's best score is finite.
+    """
+    reach, detour, prefix = insertion_geometry(start_to_task, task_dist, path, tasks)
+    log_lam = math.log(lam)
+    log_value = math.log(task_value)
+    log_a = log_value + log_lam * (prefix[:, None] + reach) / speed
+    # log of sum_{k >= n} v * lam ** t_k for n < L (nothing follows an appended task).
+    log_arrivals = log_value + log_lam * prefix[1:] / speed
+    log_after = np.append(np.logaddexp.accumulate(log_arrivals[::-1])[::-1], -np.inf)
+    with np.errstate(divide="ignore"):  # log(0) = -inf is meant: "no loss" / "no gain"
+        log_b = np.log(-np.expm1(log_lam * detour / speed)) + log_after[:, None]
+        ratio = np.minimum(log_b - log_a, 0.0)
+        gain = np.where(log_b < log_a, log_a + np.log(-np.expm1(ratio)), -np.inf)
+    best = np.argmax(gain, axis=0)
+    return gain[best, np.arange(gain.shape[1])], best
+
+
+@lru_cache(maxsize=16)
+def _convergence_windows(adj: Adjacency) -> tuple[int, ...]:
+    """Rounds of agreement each agent needs: its component's diameter, at least 1.
+
+    A change anywhere in the component reaches every member within that many rounds, so
+    agreement held that long is not an echo of stale news. Computed once per graph for the
+    whole team (one BFS per agent), not once per agent.
+    """
+    window = [1] * len(adj)
+    for members in components(adj):
+        span = max(1, max(max(hop_distances(adj, v)) for v in members))
+        for v in members:
+            window[v] = span
+    return tuple(window)
+
+
+class CbbaAgent:
+    """One agent's CBBA (see the module docstring); implements ``interface.Allocator``.
+
+    ``score`` is ``"minsum"`` or ``"discounted"``; ``max_bundle`` caps the bundle size
+    (``None``: unlimited); ``lam`` (discount per unit time, in (0, 1)), ``speed`` and
+    ``task_value`` shape the discounted score only and are rejected with ``"minsum"``;
+    ``lost_after`` is how many rounds old the news of an agent may grow before it is presumed
+    gone (``None``: :func:`default_lost_after` of the graph's diameter).
+    """
+
+    def __init__(
+        self,
+        world: World,
+        agent_id: int,
+        *,
+        adjacency: Adjacency | None = None,
+        score: str = "minsum",
+        max_bundle: int | None = None,
+        lam: float | None = None,
+        speed: float | None = None,
+        task_value: float | None = None,
+        lost_after: int | None = None,
+    ) -> None:
+        if not 0 <= agent_id < world.n_agents:
+            raise ValueError(f"agent_id {agent_id} outside 0..{world.n_agents - 1}")
+        if score not in SCORES:
+            raise ValueError(f"unknown CBBA score '{score}'; choose from {', '.join(SCORES)}")
+        if max_bundle is not None and not (_is_whole(max_bundle) and max_bundle >= 1):
+            raise ValueError("max_bundle must be a positive integer or None")
+        if lost_after is not None and not (_is_whole(lost_after) and lost_after >= 1):
+            raise ValueError("lost_after must be a positive integer (rounds) or None")
+        raw = world_adjacency(world) if adjacency is None else adjacency
+        adj = tuple(frozenset(int(v) for v in nbrs) for nbrs in raw)  # hashable, canonical
+        if len(adj) != world.n_agents:
+            raise ValueError(f"adjacency has {len(adj)} entries for {world.n_agents} agents")
+        self.agent_id = agent_id
+        self.world = world
+        self.score = score
+        self.max_bundle = max_bundle
+        self._discount = _discount_options(score, lam, speed, task_value)
+        self._neighbours = frozenset(adj[agent_id]) - {agent_id}
+        self._window = _convergence_windows(adj)[agent_id]
+        self.lost_after = default_lost_after(self._window) if lost_after is None else lost_after
+        self._z = np.full(world.n_tasks, UNASSIGNED, dtype=np.int64)
+        self._y = np.zeros(world.n_tasks, dtype=np.float64)
+        self._s = np.zeros(world.n_agents, dtype=np.float64)
+        self._bundle: list[int] = []  # tasks in the order they were bid on
+        self._path: list[int] = []  # the same tasks in visiting order
+        self._detours: MinsumDetours | None = None  # min-sum scores of _path, kept in step
+        self._all_tasks = np.arange(world.n_tasks)
+        self._round = 0
+        self._joined = 0  # the round (on the shared clock) before this instance's first
+        self._last_plan: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
+        self._stable_rounds = 0
+        self._unheard = set(self._neighbours)  # not yet heard since the last count
+
+    # -- phase 1 ------------------------------------------------------------------------
+
+    def local_step(self) -> None:
+        """Start a round: grow the bundle greedily against the current winning bids.
+
+        Only tasks the capped bid could still win are scored: with the cap, a task whose
+        holder already beats the cap is out of reach whatever its marginal score. Tasks of
+        agents presumed gone are released first, so they are bid on like unassigned ones.
+        """
+        self._round += 1
+        self._s[self.agent_id] = self._round
+        self._release_gone()
+        floor = win_floors(self.agent_id, self._y, self._z)
+        while self.max_bundle is None or len(self._bundle) < self.max_bundle:
+            cap = self._y[self._bundle[-1]] if self._bundle else np.inf
+            tasks, scores, positions = self._marginal_scores(floor, cap)
+            bids = np.minimum(scores, cap)
+            winning = np.where(bids > floor[tasks], scores, -np.inf)
+            if winning.size == 0:
+                return
+            best = int(np.argmax(winning))  # lowest task on ties
+            if winning[best] == -np.inf:
+                return
+            task = int(tasks[best])
+            if self._detours is not None:
+                self._detours.insert(int(positions[best]), task)
+            self._path.insert(int(positions[best]), task)
+            self._bundle.append(task)
+            self._z[task], self._y[task] = self.agent_id, float(bids[best])
+            floor[task] = np.inf
+
+    def _gone(self, news: np.ndarray) -> np.ndarray:
+        """Mask of agents whose latest news (timestamps ``news``) is over ``lost_after``
+        rounds old. News from before this instance joined counts as of joining: a robot that
+        starts late or restarts gives everyone the full ``lost_after`` to be heard from."""
+        return self._round - np.maximum(news, self._joined) > self.lost_after
+
+    def _release_gone(self) -> None:
+        """Reset every task held by an agent presumed gone; knowing that is a change, so the
+        convergence count restarts."""
+        held = self._gone(self._s)[np.maximum(self._z, 0)] & (self._z != UNASSIGNED)
+        if held.any():
+            self._z[held], self._y[held] = UNASSIGNED, 0.0
+            self._restart_count()
+
+    def _marginal_scores(self, floor: np.ndarray,
+                         cap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(tasks, score, position)``: every task for the min-sum score (its table holds
+        them all anyway), the tasks the capped bid could still win for the discounted one
+        (whose scores cost a table each)."""
+        start, dist = self.world.agent_dist[self.agent_id], self.world.task_dist
+        if self._discount is None:
+            if self._detours is None:  # first bid, or tasks released since
+                self._detours = MinsumDetours(start, dist, self._path)
+            return (self._all_tasks, *self._detours.scores())
+        tasks = np.flatnonzero(cap > floor)
+        return (tasks, *discounted_log_gains(start, dist, self._path, tasks,
+                                             **self._discount))
+
+    def outgoing_state(self) -> AgentState:
+        return AgentState(
+            algorithm=ALGORITHM, sender=self.agent_id, step=self._round,
+            z=readonly(self._z, np.int64), y=readonly(self._y, np.float64),
+            s=readonly(self._s, np.float64), done=self.converged(),
+        )
+
+    # -- phase 2 ------------------------------------------------------------------------
+
+    def incoming_states(self, states: Sequence[AgentState]) -> None:
+        """Consensus with this round's neighbour states, bundle release, convergence count.
+
+        States from non-neighbours, from itself or from another algorithm are ignored; a
+        sender heard twice counts once (its latest step). Senders are processed in index
+        order so the outcome never depends on arrival order, each against the timestamps
+        held before the round (:func:`merge_senders`); the timestamps become the maximum over the
+        receiver and every sender first, as that is also the freshest news of who is gone.
+        Agreement counts once every neighbour not presumed gone has been heard since the
+        previous count (see :meth:`converged`).
+        """
+        heard = self._neighbour_states(states)
+        self._catch_up(heard)
+        before = self._s.copy()
+        agree = True
+        if heard:
+            z_k, y_k, s_k = (np.array([getattr(st, key) for st in heard])
+                             for key in ("z", "y", "s"))
+            agree = bool((z_k == self._z).all() and (y_k == self._y).all())
+            for state in heard:
+                np.maximum(self._s, state.s, out=self._s)
+                self._s[state.sender] = self._round
+            merge_senders(self.agent_id, [st.sender for st in heard], z_k, y_k, s_k,
+                          self._z, self._y, before, self._gone(self._s))
+        self._release_outbid()
+        plan = (tuple(self._bundle), tuple(self._path))
+        if plan != self._last_plan or not agree:
+            self._restart_count()
+        else:
+            self._unheard -= {st.sender for st in heard} | self._gone_ids()
+            if not self._unheard:
+                self._stable_rounds += 1
+                self._unheard = set(self._neighbours)
+        self._last_plan = plan
+
+    def _restart_count(self) -> None:
+        """Something changed: agreement must be seen afresh from every neighbour."""
+        self._stable_rounds = 0
+        self._unheard = set(self._neighbours)
+
+    def _catch_up(self, heard: Sequence[AgentState]) -> None:
+        """Move this agent's round clock up to the latest neighbour's.
+
+        Only a robot that started late or restarted is behind (it counts from round 1); its
+        timestamps must be on the shared clock for Table 1 and the staleness test to compare
+        them with anyone else's.
+        """
+        ahead = max((st.step for st in heard), default=0) - self._round
+        if ahead > 0:
+            self._round += ahead
+            self._joined += ahead
+            self._s[self.agent_id] = self._round
+
+    def _gone_ids(self) -> frozenset[int]:
+        """Agents presumed gone on this agent's own news (no sender's in view)."""
+        return frozenset(np.flatnonzero(self._gone(self._s)).tolist())
+
+    def _neighbour_states(self, states: Sequence[AgentState]) -> list[AgentState]:
+        latest: dict[int, AgentState] = {}
+        for state in states:
+            if state.algorithm != ALGORITHM or state.sender not in self._neighbours:
+                continue
+            _check_state(state, self.world.n_agents, self.world.n_tasks)
+            if state.sender not in latest or state.step > latest[state.sender].step:
+                latest[state.sender] = state
+        return [latest[k] for k in sorted(latest)]
+
+    def _release_outbid(self) -> None:
+        """Drop the first task this agent no longer wins and every task bid after it.
+
+        Later bids were computed on a path that included the lost task, so they are void;
+        those the agent still holds as winner are reset so others can bid on them.
+        """
+        i = self.agent_id
+        lost = next((n for n, j in enumerate(self._bundle) if self._z[j] != i), None)
+        if lost is None:
+            return
+        for j in self._bundle[lost + 1:]:
+            if self._z[j] == i:
+                self._z[j], self._y[j] = UNASSIGNED, 0.0
+        self._bundle = self._bundle[:lost]
+        kept = set(self._bundle)
+        self._path = [j for j in self._path if j in kept]
+        self._detours = None
+
+    # -- results ------------------------------------------------------------------------
+
+    def converged(self) -> bool:
+        """Agreement with every neighbour and an unchanged plan, counted D times.
+
+        D is the diameter of the agent's communication graph (1 when fully connected). A
+        count needs every neighbour (not presumed gone) heard since the previous count,
+        not necessarily in one round: with lossless links that is every round, while under
+        loss a round hearing all of many neighbours is rare (``(1 - p) ** degree``). Any
+        disagreement or plan change resets the count.
+        """
+        return self._stable_rounds >= self._window
+
+    def route(self) -> list[int]:
+        return list(self._path)
+
+    def bundle(self) -> list[int]:
+        """Own tasks in the order they were bid on (the bundle; ``route`` is the path)."""
+        return list(self._bundle)
+
+    def believed_owners(self) -> np.ndarray:
+        return self._z.copy()
+
+    def live_agents(self) -> frozenset[int]:
+        """The agents not presumed gone on this agent's news."""
+        return frozenset(range(self.world.n_agents)) - self._gone_ids()
+
+
+def _is_whole(value: object) -> bool:
+    """An integer, numpy's included, but not a bool (``True`` is no bundle size)."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+def _discount_options(score: str, lam: float | None, speed: float | None,
+                      task_value: float | None) -> dict[str, float] | None:
+    """Validated discounted-score parameters, or ``None`` for the min-sum score."""
+    given = {"lam": lam, "speed": speed, "task_value": task_value}
+    if score == "minsum":
+        named = [name for name, value in given.items() if value is not None]
+        if named:
+            raise ValueError(f"{', '.join(named)} only apply to score='discounted'")
+        return None
+    out = {"lam": DEFAULT_LAM if lam is None else float(lam),
+           "speed": DEFAULT_SPEED if speed is None else float(speed),
+           "task_value": DEFAULT_TASK_VALUE if task_value is None else float(task_value)}
+    if not 0.0 < out["lam"] < 1.0:
+        raise ValueError(f"lam must be in (0, 1), got {lam}")
+    for name in ("speed", "task_value"):
+        if not (math.isfinite(out[name]) and out[name] > 0.0):
+            raise ValueError(f"{name} must be a positive finite number, got {given[name]}")
+    return out
+
+
+#: States already checked, with the team and task counts they were checked against: a
+#: broadcast state reaches every neighbour, and checking it once per receiver was a tenth
+#: of a 100-robot run. States are read-only, so a check stays valid.
+_CHECKED: "weakref.WeakKeyDictionary[AgentState, tuple[int, int]]" = weakref.WeakKeyDictionary()
+
+
+def _check_state(state: AgentState, n_agents: int, n_tasks: int) -> None:
+    """Shape and table checks of a received state (``ValueError`` if it is malformed)."""
+    if _CHECKED.get(state) == (n_agents, n_tasks):
+        return
+    validate_state_shape(state, n_agents, n_tasks)
+    validate_table(state, n_agents)
+    _CHECKED[state] = (n_agents, n_tasks)
+
+
+def validate_table(state: AgentState, n_agents: int) -> None:
+    """Reject winners outside the team and non-finite bids: both would corrupt the table
+    (also run by ``core.state_checks`` before a receiver accepts the state)."""
+    if state.z.size and (state.z.min() < UNASSIGNED or state.z.max() >= n_agents):
+        raise ValueError(f"state from agent {state.sender}: winner outside -1..{n_agents - 1}")
+    if not np.all(np.isfinite(state.y)):
+        raise ValueError(f"state from agent {state.sender}: non-finite bid")
