@@ -294,7 +294,7 @@ def test_robot_defaults_are_the_online_defaults():
 
 
 def test_the_exchange_parameter_reaches_every_robot_process(tmp_path):
-    from gaca_ros.ros.fleet_mode.run import FleetModeConfig, fleet_specs
+    from gaca_ros.ros.runner.fleet_mode import FleetModeConfig, fleet_specs
 
     assert params.defaults(FLEET_ROBOT)["exchange"] is False
     assert fleet_options(False) == {} and fleet_options(True) == {"exchange": True}
