@@ -14,7 +14,7 @@ from gaca_ros.core.online.robot import EVENT_KINDS, OnlineRobot, OnlineSettings
 from gaca_ros.core.online.scenario import Task, scenario_from_dict
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.wire import fleet as wire
-from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT
+from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT, fleet_options
 from gaca_ros.ros.nodes.task_feeder import timeline
 from gaca_ros.ros.protocol.fleet_params import parse_cancels
 from gaca_ros.ros.protocol.gate import RoundGate
@@ -352,6 +352,20 @@ def test_a_restarted_robot_that_hears_an_epoch_before_it_sends_is_not_silent():
     assert "silent" not in [e["event"] for e in events]
     for event in events:
         wire.encode_event(1, event)
+
+
+def test_the_exchange_parameter_reaches_every_robot_process(tmp_path):
+    from gaca_ros.ros.runner.fleet_mode import FleetModeConfig, fleet_specs
+
+    assert params.defaults(FLEET_ROBOT)["exchange"] is False
+    assert fleet_options(False) == {} and fleet_options(True) == {"exchange": True}
+    scenario = scenario_from_dict(SCENARIO)
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(SCENARIO))
+    for exchange in (False, True):
+        specs = fleet_specs(path, tmp_path, FleetModeConfig(exchange=exchange), scenario)
+        (sim,) = [s for s in specs if "robot_parameters" in s.parameters]
+        assert json.loads(sim.parameters["robot_parameters"])["exchange"] is exchange
 
 
 def test_timeouts_scale_with_the_time_scale():

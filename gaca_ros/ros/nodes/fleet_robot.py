@@ -35,7 +35,7 @@ from gaca_ros.core.online.scenario import Task
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.wire import fleet as wire
-from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT
+from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT, fleet_options
 from gaca_ros.ros.protocol.gate import RoundGate
 from gaca_ros.ros.nodes.poses import pose_reader, pose_stamped, route_markers, route_path
 from gaca_ros.ros.nodes.diagnostics import publish_status
@@ -154,6 +154,7 @@ class FleetRobotNode(Node):
         now = self._now()
         if self.robot is None:
             self.robot = OnlineRobot(self.robot_id, point, algorithm=self.params.algorithm,
+                                     options=fleet_options(self.params.exchange),
                                      settings=self.settings)
             self.get_logger().info(f"robot {self.robot_id}: first pose ({point[0]:.2f}, "
                                    f"{point[1]:.2f}); joining the fleet")
