@@ -1,11 +1,15 @@
-"""World model: robot starts, task positions and an optional communication graph.
+"""World model: robots, tasks, an optional communication graph and the objective.
 
 A world file is JSON holding one world object or a list of them::
 
-    {"name": "w1", "agents": [[x, y], ...], "tasks": [[x, y], ...], "comm": [[i, k], ...]}
+    {"name": "w1", "objective": "distance", "agents": [[x, y], ...],
+     "tasks": [[x, y], ...], "comm": [[i, k], ...], "costs": [[d, ...], ...]}
 
-``name`` and ``comm`` are optional (no ``comm`` means fully connected); unknown keys are
-ignored so other tools can annotate worlds. Validation is strict because every other tool
+Agents and tasks are points (2-D or 3-D, one dimension per world) or objects carrying a
+heterogeneous fleet's fields (speed, capabilities, capacity; requires, duration, window,
+priority); ``costs`` replaces straight lines by given travel distances. docs/heterogeneous.md
+is the contract. ``name``, ``comm`` and the rest are optional; unknown top-level keys are
+kept so other tools can annotate worlds. Validation is strict because every other tool
 (solvers, robots, the oracle) trusts a :class:`World` blindly once it exists.
 """
 
@@ -24,6 +28,12 @@ import numpy as np
 #: limit of the algorithms. Callers may pass their own ``max_size``.
 DEFAULT_MAX_AGENTS = 1000
 DEFAULT_MAX_TASKS = 5000
+#: What an allocation minimises: summed route length (the paper), summed priority x finish
+#: time, or the latest finish time.
+OBJECTIVES = ("distance", "time", "makespan")
+#: The fields an agent or task object may carry (besides its ``position``).
+AGENT_FIELDS = ("speed", "capabilities", "capacity")
+TASK_FIELDS = ("requires", "duration", "window", "priority")
 
 
 class WorldError(ValueError):
@@ -35,8 +45,12 @@ class World:
     """One allocation problem. Agent ``i`` is row ``i`` of ``agents``; task ``j`` row ``j``.
 
     ``comm`` holds undirected edges as sorted ``(i, k)`` pairs, or ``None`` for a fully
-    connected team. Construct through :func:`make_world` or :func:`world_from_dict` so the
-    invariants (finite coordinates, valid edges) hold.
+    connected team. The per-robot (``speed``, ``capabilities``, ``capacity``: ``None`` is
+    unlimited) and per-task (``requires``, ``duration``, ``window`` as ``(N_t, 2)`` with
+    ``inf`` for no deadline, ``priority``) fields default to the paper's homogeneous robots
+    and instantaneous tasks. ``costs`` is the explicit travel-distance matrix (rows agents
+    then tasks, columns tasks, ``inf`` unreachable) or ``None`` for straight lines.
+    Construct through :func:`make_world` or :func:`world_from_dict` so the invariants hold.
     """
 
     name: str
@@ -45,6 +59,28 @@ class World:
     comm: tuple[tuple[int, int], ...] | None = None
     side: float | None = None
     _extra: dict[str, Any] = field(default_factory=dict, repr=False)
+    objective: str = "distance"
+    speed: np.ndarray | None = None
+    capabilities: tuple[frozenset[str], ...] | None = None
+    capacity: tuple[int | None, ...] | None = None
+    requires: tuple[frozenset[str], ...] | None = None
+    duration: np.ndarray | None = None
+    window: np.ndarray | None = None
+    priority: np.ndarray | None = None
+    costs: np.ndarray | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        n_a, n_t = len(self.agents), len(self.tasks)
+        defaults = {"speed": np.ones(n_a), "capabilities": (frozenset(),) * n_a,
+                    "capacity": (None,) * n_a, "requires": (frozenset(),) * n_t,
+                    "duration": np.zeros(n_t),
+                    "window": np.column_stack([np.zeros(n_t), np.full(n_t, np.inf)]),
+                    "priority": np.ones(n_t)}
+        for name, value in defaults.items():
+            if getattr(self, name) is None:
+                if isinstance(value, np.ndarray):
+                    value.setflags(write=False)
+                object.__setattr__(self, name, value)
 
     @property
     def n_agents(self) -> int:
@@ -55,14 +91,33 @@ class World:
         return int(self.tasks.shape[0])
 
     @cached_property
+    def homogeneous(self) -> bool:
+        """The paper's problem: distance objective, identical robots, instantaneous tasks
+        without windows, every task reachable. Allocators keep their paper code paths
+        (and numbers) exactly when this holds."""
+        return (self.objective == "distance" and bool(np.all(self.speed == 1.0))
+                and not any(self.capabilities) and all(c is None for c in self.capacity)
+                and not any(self.requires) and not np.any(self.duration)
+                and not np.any(self.window[:, 0]) and bool(np.all(np.isinf(self.window[:, 1])))
+                and bool(np.all(self.priority == 1.0))
+                and bool(np.isfinite(self.agent_dist).all())
+                and bool(np.isfinite(self.task_dist).all()))
+
+    @cached_property
     def task_dist(self) -> np.ndarray:
-        """Euclidean task-to-task distances, ``(N_t, N_t)``."""
+        """Task-to-task travel distances, ``(N_t, N_t)``: the ``costs`` rows of the tasks,
+        else straight lines (``inf``: unreachable)."""
+        if self.costs is not None:
+            return self.costs[self.n_agents:]
         diff = self.tasks[:, None, :] - self.tasks[None, :, :]
         return np.sqrt((diff**2).sum(axis=-1))
 
     @cached_property
     def agent_dist(self) -> np.ndarray:
-        """Euclidean agent-start-to-task distances, ``(N_a, N_t)``."""
+        """Agent-start-to-task travel distances, ``(N_a, N_t)``: the ``costs`` rows of the
+        agents, else straight lines (``inf``: unreachable)."""
+        if self.costs is not None:
+            return self.costs[:self.n_agents]
         diff = self.agents[:, None, :] - self.tasks[None, :, :]
         return np.sqrt((diff**2).sum(axis=-1))
 
@@ -83,34 +138,154 @@ class World:
         return sum(self.route_cost(i, r) for i, r in enumerate(routes))
 
     def to_dict(self) -> dict[str, Any]:
-        """The JSON form; round-trips through :func:`world_from_dict`."""
+        """The JSON form; round-trips through :func:`world_from_dict`. An entry whose fields
+        are all defaults stays a point, so a homogeneous world's form is unchanged."""
         out: dict[str, Any] = dict(self._extra)
         out["name"] = self.name
-        out["agents"] = self.agents.tolist()
-        out["tasks"] = self.tasks.tolist()
+        if self.objective != "distance":
+            out["objective"] = self.objective
+        out["agents"] = [self._agent_dict(i) for i in range(self.n_agents)]
+        out["tasks"] = [self._task_dict(j) for j in range(self.n_tasks)]
         if self.comm is not None:
             out["comm"] = [list(e) for e in self.comm]
         if self.side is not None:
             out["side"] = self.side
+        if self.costs is not None:
+            out["costs"] = [[None if math.isinf(v) else v for v in row]
+                            for row in self.costs.tolist()]
         return out
 
+    def _agent_dict(self, i: int) -> list[float] | dict[str, Any]:
+        spec: dict[str, Any] = {}
+        if self.speed[i] != 1.0:
+            spec["speed"] = float(self.speed[i])
+        if self.capabilities[i]:
+            spec["capabilities"] = sorted(self.capabilities[i])
+        if self.capacity[i] is not None:
+            spec["capacity"] = self.capacity[i]
+        point = self.agents[i].tolist()
+        return {"position": point, **spec} if spec else point
 
-def _points(raw: Any, where: str, field_name: str, *, allow_empty: bool) -> np.ndarray:
+    def _task_dict(self, j: int) -> list[float] | dict[str, Any]:
+        spec: dict[str, Any] = {}
+        if self.requires[j]:
+            spec["requires"] = sorted(self.requires[j])
+        if self.duration[j] != 0.0:
+            spec["duration"] = float(self.duration[j])
+        start, end = self.window[j].tolist()
+        if start != 0.0 or not math.isinf(end):
+            spec["window"] = [start, None if math.isinf(end) else end]
+        if self.priority[j] != 1.0:
+            spec["priority"] = float(self.priority[j])
+        point = self.tasks[j].tolist()
+        return {"position": point, **spec} if spec else point
+
+
+def _number(value: Any, where: str, name: str, *, low: float | None = None,
+            strict: bool = False, allow_none: bool = False) -> float | None:
+    """A finite number ``>= low`` (``> low`` when ``strict``); ``None`` when allowed."""
+    if value is None and allow_none:
+        return None
+    # bool is an int subclass; a value of `true` is a bug upstream, not 1.0.
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise WorldError(f"{where}: field '{name}' is not numeric")
+    if not math.isfinite(value):
+        raise WorldError(f"{where}: field '{name}' is not finite")
+    if low is not None and (value <= low if strict else value < low):
+        rule = "positive" if strict and low == 0 else f"at least {low:g}"
+        raise WorldError(f"{where}: field '{name}' must be {rule}, got {value!r}")
+    return float(value)
+
+
+def _point(raw: Any, where: str, name: str) -> list[float]:
+    if not isinstance(raw, (list, tuple)) or len(raw) not in (2, 3):
+        raise WorldError(f"{where}: field '{name}' must be an [x, y] or [x, y, z] point")
+    return [_number(v, where, name) for v in raw]  # type: ignore[misc]
+
+
+def _labels(raw: Any, where: str, name: str) -> frozenset[str]:
     if not isinstance(raw, (list, tuple)):
-        raise WorldError(f"{where}: field '{field_name}' must be a list of [x, y] pairs")
-    if not raw and not allow_empty:
-        raise WorldError(f"{where}: field '{field_name}' must not be empty")
-    out = np.empty((len(raw), 2), dtype=float)
-    for idx, point in enumerate(raw):
-        if not isinstance(point, (list, tuple)) or len(point) != 2:
-            raise WorldError(f"{where}: field '{field_name}[{idx}]' must be an [x, y] pair")
-        for axis, value in enumerate(point):
-            # bool is an int subclass; a coordinate of `true` is a bug upstream, not 1.0.
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise WorldError(f"{where}: field '{field_name}[{idx}]' is not numeric")
-            if not math.isfinite(value):
-                raise WorldError(f"{where}: field '{field_name}[{idx}]' is not finite")
-            out[idx, axis] = float(value)
+        raise WorldError(f"{where}: field '{name}' must be a list of strings")
+    for k, label in enumerate(raw):
+        if not isinstance(label, str) or not label:
+            raise WorldError(f"{where}: field '{name}[{k}]' must be a non-empty string")
+    return frozenset(raw)
+
+
+def _entry(raw: Any, where: str, name: str, allowed: Sequence[str]) -> tuple[list[float],
+                                                                           dict[str, Any]]:
+    """An agent or task: a bare point, or an object with ``position`` and ``allowed``."""
+    if not isinstance(raw, dict):
+        return _point(raw, where, name), {}
+    unknown = sorted(set(raw) - {"position", *allowed})
+    if unknown:
+        raise WorldError(f"{where}: field '{name}.{unknown[0]}' is not one of position, "
+                         f"{', '.join(allowed)}")
+    if "position" not in raw:
+        raise WorldError(f"{where}: field '{name}.position' is missing")
+    return _point(raw["position"], where, f"{name}.position"), raw
+
+
+def _agents(raw: list[Any], where: str) -> dict[str, Any]:
+    points, speed, caps, capacity = [], [], [], []
+    for i, item in enumerate(raw):
+        name = f"agents[{i}]"
+        point, spec = _entry(item, where, name, AGENT_FIELDS)
+        points.append(point)
+        speed.append(_number(spec.get("speed", 1.0), where, f"{name}.speed", low=0,
+                             strict=True))
+        caps.append(_labels(spec.get("capabilities", []), where, f"{name}.capabilities"))
+        cap = spec.get("capacity")
+        if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
+            raise WorldError(f"{where}: field '{name}.capacity' must be a positive integer "
+                             f"or null, got {cap!r}")
+        capacity.append(cap)
+    return {"agents": points, "speed": np.array(speed, dtype=float),
+            "capabilities": tuple(caps), "capacity": tuple(capacity)}
+
+
+def _tasks(raw: list[Any], where: str) -> dict[str, Any]:
+    points, requires, duration, window, priority = [], [], [], [], []
+    for j, item in enumerate(raw):
+        name = f"tasks[{j}]"
+        point, spec = _entry(item, where, name, TASK_FIELDS)
+        points.append(point)
+        requires.append(_labels(spec.get("requires", []), where, f"{name}.requires"))
+        duration.append(_number(spec.get("duration", 0.0), where, f"{name}.duration", low=0))
+        span = spec.get("window", [0.0, None])
+        if not isinstance(span, (list, tuple)) or len(span) != 2:
+            raise WorldError(f"{where}: field '{name}.window' must be [start, end or null]")
+        start = _number(span[0], where, f"{name}.window[0]")
+        end = _number(span[1], where, f"{name}.window[1]", allow_none=True)
+        if end is not None and end < start:  # type: ignore[operator]
+            raise WorldError(f"{where}: field '{name}.window' ends ({end:g}) before it "
+                             f"starts ({start:g})")
+        window.append((start, math.inf if end is None else end))
+        priority.append(_number(spec.get("priority", 1.0), where, f"{name}.priority", low=0))
+    return {"tasks": points, "requires": tuple(requires),
+            "duration": np.array(duration, dtype=float),
+            "window": np.array(window, dtype=float).reshape(-1, 2),
+            "priority": np.array(priority, dtype=float)}
+
+
+def _costs(raw: Any, n_agents: int, n_tasks: int, where: str) -> np.ndarray:
+    """The explicit travel-distance matrix: ``n_agents + n_tasks`` rows of ``n_tasks``
+    non-negative numbers or ``null`` (unreachable, kept as ``inf``); a task to itself is 0."""
+    rows = n_agents + n_tasks
+    if not isinstance(raw, (list, tuple)) or len(raw) != rows:
+        raise WorldError(f"{where}: field 'costs' must be a list of {rows} rows (the agents "
+                         f"then the tasks)")
+    out = np.empty((rows, n_tasks))
+    for r, row in enumerate(raw):
+        if not isinstance(row, (list, tuple)) or len(row) != n_tasks:
+            raise WorldError(f"{where}: field 'costs[{r}]' must hold {n_tasks} entries")
+        for c, value in enumerate(row):
+            got = _number(value, where, f"costs[{r}][{c}]", low=0, allow_none=True)
+            out[r, c] = math.inf if got is None else got
+    if n_tasks and np.any(np.diagonal(out[n_agents:]) != 0.0):
+        j = int(np.flatnonzero(np.diagonal(out[n_agents:]) != 0.0)[0])
+        raise WorldError(f"{where}: field 'costs[{n_agents + j}][{j}]' must be 0 (a task "
+                         f"to itself)")
     return out
 
 
@@ -145,8 +320,10 @@ def make_world(
     max_tasks: int = DEFAULT_MAX_TASKS,
 ) -> World:
     """Build a validated :class:`World` from plain coordinates (lists or arrays)."""
-    data: dict[str, Any] = {"name": name, "agents": np.asarray(agents, float).tolist(),
-                            "tasks": np.asarray(tasks, float).reshape(-1, 2).tolist()}
+    points = np.asarray(agents, float)
+    data: dict[str, Any] = {"name": name, "agents": points.tolist(),
+                            "tasks": np.asarray(tasks, float).reshape(
+                                -1, points.shape[-1] if points.ndim == 2 else 2).tolist()}
     if comm is not None:
         data["comm"] = [list(map(int, e)) for e in comm]
     if side is not None:
@@ -168,28 +345,42 @@ def world_from_dict(
     if not isinstance(name, str):
         raise WorldError(f"world #{index}: field 'name' must be a string")
     where = f"world '{name}'"
-    if "agents" not in data:
-        raise WorldError(f"{where}: field 'agents' is missing")
-    if "tasks" not in data:
-        raise WorldError(f"{where}: field 'tasks' is missing")
-    raw_agents, raw_tasks = data["agents"], data["tasks"]
-    if isinstance(raw_agents, (list, tuple)) and len(raw_agents) > max_agents:
-        raise WorldError(f"{where}: field 'agents' has {len(raw_agents)} > {max_agents} entries")
-    if isinstance(raw_tasks, (list, tuple)) and len(raw_tasks) > max_tasks:
-        raise WorldError(f"{where}: field 'tasks' has {len(raw_tasks)} > {max_tasks} entries")
-    agents = _points(raw_agents, where, "agents", allow_empty=False)
-    tasks = _points(raw_tasks, where, "tasks", allow_empty=True)
-    comm = _edges(data["comm"], len(agents), where) if data.get("comm") is not None else None
+    for key, limit in (("agents", max_agents), ("tasks", max_tasks)):
+        if key not in data:
+            raise WorldError(f"{where}: field '{key}' is missing")
+        raw = data[key]
+        if not isinstance(raw, (list, tuple)):
+            raise WorldError(f"{where}: field '{key}' must be a list of points or objects")
+        if len(raw) > limit:
+            raise WorldError(f"{where}: field '{key}' has {len(raw)} > {limit} entries")
+    if not data["agents"]:
+        raise WorldError(f"{where}: field 'agents' must not be empty")
+    objective = data.get("objective", "distance")
+    if objective not in OBJECTIVES:
+        raise WorldError(f"{where}: field 'objective' must be one of {', '.join(OBJECTIVES)}, "
+                         f"got {objective!r}")
+    fields_ = {**_agents(data["agents"], where), **_tasks(data["tasks"], where)}
+    dims = {len(p) for p in fields_["agents"] + fields_["tasks"]}
+    if len(dims) > 1:
+        raise WorldError(f"{where}: fields 'agents' and 'tasks' mix 2-D and 3-D points")
+    dim = dims.pop()
+    for key in ("agents", "tasks"):
+        fields_[key] = np.array(fields_[key], dtype=float).reshape(-1, dim)
+    n_agents, n_tasks = len(fields_["agents"]), len(fields_["tasks"])
+    comm = _edges(data["comm"], n_agents, where) if data.get("comm") is not None else None
     side = data.get("side")
     if side is not None and (isinstance(side, bool) or not isinstance(side, (int, float))
                              or not math.isfinite(side) or side <= 0):
         raise WorldError(f"{where}: field 'side' must be a positive number")
-    agents.setflags(write=False)
-    tasks.setflags(write=False)
-    known = {"name", "agents", "tasks", "comm", "side"}
+    if data.get("costs") is not None:
+        fields_["costs"] = _costs(data["costs"], n_agents, n_tasks, where)
+    for value in fields_.values():
+        if isinstance(value, np.ndarray):
+            value.setflags(write=False)
+    known = {"name", "agents", "tasks", "comm", "side", "objective", "costs"}
     extra = {k: v for k, v in data.items() if k not in known}
-    return World(name=name, agents=agents, tasks=tasks, comm=comm,
-                 side=None if side is None else float(side), _extra=extra)
+    return World(name=name, comm=comm, side=None if side is None else float(side),
+                 _extra=extra, objective=objective, **fields_)
 
 
 def worlds_from_json(text: str, *, source: str = "<input>", **limits: int) -> list[World]:

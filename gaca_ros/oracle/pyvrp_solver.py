@@ -8,8 +8,8 @@ nothing (``optimal`` is always False).
 The open paths are modelled exactly: every robot start is its own depot with one vehicle
 that starts and ends there, and every arc into a depot costs nothing, so the "return" leg
 is free and a route costs what its open path costs. An unused vehicle is an idle robot.
-PyVRP works on integer distances; they are the Euclidean ones scaled by :data:`SCALE` and
-rounded, and the reported cost is recomputed exactly from the routes.
+PyVRP works on integer distances; they are the world's own (straight lines or its
+``costs``) scaled by :data:`SCALE` and rounded, and the reported cost is recomputed exactly from the routes.
 """
 
 from __future__ import annotations
@@ -35,10 +35,8 @@ def problem_data(world: World) -> pyvrp.ProblemData:
     task ``j``, one vehicle per depot, zero-cost arcs into every depot."""
     n_a = world.n_agents
     points = np.vstack([world.agents, world.tasks])
-    locations = [pyvrp.Location(float(x), float(y)) for x, y in points]
-    diff = points[:, None, :] - points[None, :, :]
-    distance = np.rint(np.sqrt((diff**2).sum(-1)) * SCALE).astype(np.int64)
-    distance[:, :n_a] = 0  # arriving back at a start is free: open paths
+    locations = [pyvrp.Location(float(p[0]), float(p[1])) for p in points]  # for plots only
+    distance = _scaled(travel_matrix(world))
     return pyvrp.ProblemData(
         locations=locations,
         clients=[pyvrp.Client(location=n_a + j) for j in range(world.n_tasks)],
@@ -48,6 +46,23 @@ def problem_data(world: World) -> pyvrp.ProblemData:
         distance_matrices=[distance],
         duration_matrices=[np.zeros_like(distance)],
     )
+
+
+def travel_matrix(world: World) -> np.ndarray:
+    """``(N_a + N_t)^2`` distances between PyVRP's locations, from the world's own tables
+    (straight lines or its ``costs``): arriving back at a start is free, so paths are open."""
+    n_a = world.n_agents
+    full = np.zeros((n_a + world.n_tasks, n_a + world.n_tasks))
+    full[:n_a, n_a:] = world.agent_dist
+    full[n_a:, n_a:] = world.task_dist
+    if not np.isfinite(full).all():
+        raise ValueError(f"world '{world.name}': PyVRP needs every task reachable from "
+                         f"every robot and task ('costs' holds null)")
+    return full
+
+
+def _scaled(matrix: np.ndarray) -> np.ndarray:
+    return np.rint(matrix * SCALE).astype(np.int64)
 
 
 def solve_pyvrp(world: World, *, time_limit: float = 1.0, seed: int = 0) -> RunResult:
