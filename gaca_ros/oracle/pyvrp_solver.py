@@ -9,7 +9,8 @@ The open paths are modelled exactly: every robot start is its own depot with one
 that starts and ends there, and every arc into a depot costs nothing, so the "return" leg
 is free and a route costs what its open path costs. An unused vehicle is an idle robot.
 PyVRP works on integer distances; they are the world's own (straight lines or its
-``costs``) scaled by :data:`SCALE` and rounded, and the reported cost is recomputed exactly from the routes.
+``costs``) scaled by :data:`SCALE` and rounded, and the reported cost is recomputed
+exactly from the routes.
 """
 
 from __future__ import annotations
