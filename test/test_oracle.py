@@ -77,7 +77,7 @@ def test_pruning_keeps_every_arc_of_the_optimum(solver: str, index: int) -> None
     exact = solve_brute_force(world)
     arcs = milp._all_arcs(milp._node_costs(world))
     with tempfile.TemporaryDirectory() as tmp:
-        kept, bound = milp._prune(world, arcs, exact.cost, 0.0, milp._Backend(solver, 1, tmp),
+        kept, bound = milp._prune(world, arcs, exact.cost, 0.0, milp.Backend(solver, 1, tmp),
                                   time.perf_counter() + 30.0)
     assert 0.0 < bound <= exact.cost + 1e-9
     assert len(kept.cost) < len(arcs.cost)

@@ -1,4 +1,5 @@
-"""``gaca worlds``: write generated worlds (paper protocol or variety grid) to a file."""
+"""``gaca worlds``: write generated worlds (paper protocol, variety grid, heterogeneous
+fleets) to a file."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import sys
 from pathlib import Path
 
 from gaca_ros.cli import UsageError
-from gaca_ros.core.generate import PAPER_SIZES, protocol_worlds, random_world
+from gaca_ros.core.generate import HETERO_SIZES, PAPER_SIZES, protocol_worlds, random_world
 from gaca_ros.core.world import dump_worlds
 
 
@@ -16,13 +17,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("worlds", help="generate worlds with the paper's protocol",
                        description="Generate worlds with the paper's protocol (side uniform "
                        "in 25-55, agents and tasks uniform, tasks uniform in [2Na, 4Na]).")
-    p.add_argument("--protocol", choices=("paper", "variety", "custom"), default="paper",
+    p.add_argument("--protocol", choices=("paper", "variety", "hetero", "custom"),
+                   default="paper",
                    help="paper: per-size worlds for 5/10/15/20 agents; variety: the agents "
-                   "5-20 x tasks 10-50 grid; custom: --agents/--tasks (default: paper)")
+                   "5-20 x tasks 10-50 grid; hetero: heterogeneous fleets, per size and "
+                   "objective (docs/heterogeneous.md); custom: --agents/--tasks "
+                   "(default: paper)")
     p.add_argument("-n", "--count", type=int, default=10,
-                   help="worlds per size (paper), per cell (variety) or in all (custom)")
-    p.add_argument("--sizes", type=int, nargs="+", default=list(PAPER_SIZES),
-                   help="swarm sizes for --protocol paper (default: 5 10 15 20)")
+                   help="worlds per size (paper; hetero: per size and objective), per cell "
+                   "(variety) or in all (custom)")
+    p.add_argument("--sizes", type=int, nargs="+", default=None,
+                   help="swarm sizes for --protocol paper (default: "
+                   f"{' '.join(map(str, PAPER_SIZES))}) or hetero (default: "
+                   f"{' '.join(map(str, HETERO_SIZES))})")
     p.add_argument("--agents", type=int, default=10, help="agents per world (custom)")
     p.add_argument("--tasks", type=int, default=None,
                    help="tasks per world (custom; default: uniform in [2Na, 4Na])")
@@ -33,12 +40,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.count < 1 or args.agents < 1 or (args.tasks is not None and args.tasks < 0) \
-            or args.seed < 0 or min(args.sizes) < 1:
+            or args.seed < 0 or min(args.sizes or [1]) < 1:
         raise UsageError("--count, --agents and --sizes must be at least 1; --tasks and "
                          "--seed at least 0")
     if args.protocol != "custom":
         worlds = protocol_worlds(args.protocol, per_size=args.count, per_cell=args.count,
-                                 sizes=tuple(args.sizes), seed=args.seed)
+                                 sizes=tuple(args.sizes) if args.sizes else None,
+                                 seed=args.seed)
     else:
         worlds = [random_world(args.agents, args.tasks, seed=args.seed, index=k)
                   for k in itertools.islice(itertools.count(), args.count)]

@@ -12,7 +12,7 @@ from typing import Iterator
 
 import numpy as np
 
-from gaca_ros.core.world import World, make_world
+from gaca_ros.core.world import OBJECTIVES, World, make_world, world_from_dict
 
 #: The paper's square workspace side is uniform in this range (units).
 SIDE_RANGE = (25.0, 55.0)
@@ -21,11 +21,16 @@ PAPER_SIZES = (5, 10, 15, 20)
 #: The variety grid of Figs. 4-5: every agent count x every task count.
 VARIETY_AGENTS = range(5, 21)
 VARIETY_TASKS = range(10, 51)
+#: Fleet sizes of the heterogeneous protocol (issue 19's targets).
+HETERO_SIZES = (3, 5, 8)
 #: Generated world sources by name (``gaca experiment --protocol``, the coordinator).
-PROTOCOLS = ("paper", "variety")
+PROTOCOLS = ("paper", "variety", "hetero")
 
 _PAPER_NAME = re.compile(r"paper-a(\d+)-(\d+)")
 _VARIETY_NAME = re.compile(r"variety-a(\d+)-t(\d+)-(\d+)")
+_HETERO_NAME = re.compile(r"hetero-(distance|time|makespan)-a(\d+)-(\d+)")
+#: Stream key of the heterogeneous fields, apart from the positions' (which are the paper's).
+_HETERO_KEY = 19
 
 
 def _rng(seed: int, *key: int) -> np.random.Generator:
@@ -82,14 +87,72 @@ def variety_worlds(per_cell: int = 5, *, seed: int = 0) -> Iterator[World]:
                 yield _renamed(world, f"variety-a{n_agents}-t{n_tasks}-{k}")
 
 
+def hetero_world(n_agents: int, objective: str, *, seed: int = 0, index: int = 0,
+                 name: str | None = None) -> World:
+    """One heterogeneous world (docs/heterogeneous.md, "Generated worlds").
+
+    Positions, side and task count are the paper protocol's world of the same
+    ``(n_agents, seed, index)``; the fleet and task fields come from a stream of their own,
+    so the three objectives' worlds of one index are the same fleet and tasks. Robots: speed
+    uniform in 0.5-1.5, ``lift`` with probability 0.5 and ``cold`` 0.3 (each held by at
+    least one robot), capacity unlimited or, with probability 0.5, uniform in
+    ``ceil(T / N) .. ceil(T / N) + 2``. Tasks: ``lift`` required with probability 0.2,
+    ``cold`` 0.1; duration uniform in 0-5; with probability 0.3 a window opening uniform in
+    0-60 and lasting uniform 20-80; priority uniform in 1-3.
+    """
+    base = random_world(n_agents, seed=seed, index=index)
+    rng = _rng(seed, _HETERO_KEY, n_agents, index)
+    n_t = base.n_tasks
+    has = {"lift": rng.random(n_agents) < 0.5, "cold": rng.random(n_agents) < 0.3}
+    for flags in has.values():
+        if not flags.any():
+            flags[rng.integers(n_agents)] = True
+    speed = rng.uniform(0.5, 1.5, n_agents)
+    share = -(-n_t // n_agents)
+    capacity = [None if rng.random() < 0.5 else int(rng.integers(share, share + 3))
+                for _ in range(n_agents)]
+    agents = [{"position": p, "speed": round(float(v), 3),
+               "capabilities": [c for c in ("lift", "cold") if has[c][i]],
+               "capacity": capacity[i]}
+              for i, (p, v) in enumerate(zip(base.agents.tolist(), speed))]
+    needs = {"lift": rng.random(n_t) < 0.2, "cold": rng.random(n_t) < 0.1}
+    duration = rng.uniform(0.0, 5.0, n_t)
+    windowed = rng.random(n_t) < 0.3
+    opens = rng.uniform(0.0, 60.0, n_t)
+    lasts = rng.uniform(20.0, 80.0, n_t)
+    priority = rng.integers(1, 4, n_t)
+    tasks = [{"position": p, "requires": [c for c in ("lift", "cold") if needs[c][j]],
+              "duration": round(float(duration[j]), 3),
+              "window": ([round(float(opens[j]), 3), round(float(opens[j] + lasts[j]), 3)]
+                         if windowed[j] else [0, None]),
+              "priority": int(priority[j])}
+             for j, p in enumerate(base.tasks.tolist())]
+    return world_from_dict({"name": name or f"hetero-{objective}-a{n_agents}-{index}",
+                            "objective": objective, "agents": agents, "tasks": tasks,
+                            "side": base.side})
+
+
+def hetero_worlds(per_size: int, *, sizes: tuple[int, ...] = HETERO_SIZES,
+                  objectives: tuple[str, ...] = OBJECTIVES, seed: int = 0) -> Iterator[World]:
+    """``per_size`` heterogeneous worlds per fleet size and objective."""
+    for n_agents in sizes:
+        for objective in objectives:
+            for k in range(per_size):
+                yield hetero_world(n_agents, objective, seed=seed, index=k,
+                                   name=f"hetero-{objective}-a{n_agents}-{k:04d}")
+
+
 def protocol_worlds(protocol: str, *, per_size: int = 20, per_cell: int = 5,
-                    sizes: tuple[int, ...] = PAPER_SIZES, seed: int = 0) -> list[World]:
-    """The worlds of a protocol: ``paper`` (``per_size`` worlds per swarm size in ``sizes``)
-    or ``variety`` (the grid, ``per_cell`` worlds per cell)."""
+                    sizes: tuple[int, ...] | None = None, seed: int = 0) -> list[World]:
+    """The worlds of a protocol: ``paper`` (``per_size`` worlds per swarm size in ``sizes``),
+    ``variety`` (the grid, ``per_cell`` worlds per cell) or ``hetero`` (``per_size`` per
+    fleet size and objective)."""
     if protocol == "paper":
-        return list(paper_worlds(per_size, sizes=sizes, seed=seed))
+        return list(paper_worlds(per_size, sizes=sizes or PAPER_SIZES, seed=seed))
     if protocol == "variety":
         return list(variety_worlds(per_cell, seed=seed))
+    if protocol == "hetero":
+        return list(hetero_worlds(per_size, sizes=sizes or HETERO_SIZES, seed=seed))
     raise ValueError(f"unknown protocol '{protocol}'; choose from {', '.join(PROTOCOLS)}")
 
 
@@ -105,6 +168,9 @@ def regenerate_world(name: str, seed: int = 0) -> World | None:
     if match := _VARIETY_NAME.fullmatch(name):
         agents, tasks, index = map(int, match.groups())
         return random_world(agents, tasks, seed=seed, index=index, name=name)
+    if match := _HETERO_NAME.fullmatch(name):
+        return hetero_world(int(match[2]), match[1], seed=seed, index=int(match[3]),
+                            name=name)
     return None
 
 

@@ -145,7 +145,7 @@ class _Outcome:
 
 
 @dataclass(frozen=True)
-class _Backend:
+class Backend:
     """Makes PuLP solver objects for one solver name; files go to a private temp dir."""
 
     name: str
@@ -193,7 +193,9 @@ def solve_optimal(
     formulation: str = "dfj",
     threads: int = 1,
 ) -> OracleResult:
-    """Minimum total travel distance allocation of ``world`` (proved, or honestly bounded).
+    """Minimum total travel distance allocation of ``world`` (proved, or honestly bounded);
+    a heterogeneous world (``World.homogeneous`` False) goes to ``oracle.hetero_milp``,
+    whatever ``solver`` and ``formulation`` say.
 
     ``time_limit`` (seconds) covers the whole run, cut loop included: it is checked before
     and passed to every solver call, so a run overshoots it by at most about one model
@@ -203,13 +205,17 @@ def solve_optimal(
     1e-5, HiGHS's ``mip_abs_gap`` 1e-6), with relative gap 0.
     """
     _check_options(solver, time_limit, formulation, threads)
+    if not world.homogeneous:  # its own formulation; the paper's below stays as it was
+        from gaca_ros.oracle.hetero_milp import solve_hetero
+
+        return solve_hetero(world, time_limit=time_limit, threads=threads)
     started = time.perf_counter()
     if model_size(world) > MAX_ARCS:
         raise OutOfTime(f"model too large: {world.n_agents} agents x {world.n_tasks} tasks "
                         f"is {model_size(world)} arc variables > {MAX_ARCS}")
     with tempfile.TemporaryDirectory(prefix="gaca-oracle-") as tmp_dir:
-        backend = _Backend(solver, threads, tmp_dir)
-        _prepare(backend)
+        backend = Backend(solver, threads, tmp_dir)
+        prepare_solver(backend)
         if world.n_tasks == 0:
             outcome = _Outcome([[] for _ in range(world.n_agents)], True, 0.0, 0, 0)
         else:
@@ -243,7 +249,7 @@ def _check_options(solver: str, time_limit: float, formulation: str, threads: in
         raise ValueError("threads must be a positive integer")
 
 
-def _prepare(backend: _Backend) -> None:
+def prepare_solver(backend: Backend) -> None:
     """Fail early and clearly if the solver is missing; keep HiGHS's banner off stdout."""
     if not backend.make(mip=True, seconds=1.0, warm=False).available():
         hint = "pip install highspy" if backend.name == "highs" else "reinstall PuLP"
@@ -252,7 +258,7 @@ def _prepare(backend: _Backend) -> None:
         _swallow_highs_banner()
 
 
-def _solve_tasks(world: World, backend: _Backend, formulation: str,
+def _solve_tasks(world: World, backend: Backend, formulation: str,
                  deadline: float) -> _Outcome:
     """Heuristic incumbent, arc pruning, then the cut loop on the pruned master."""
     cost = _node_costs(world)
@@ -272,7 +278,7 @@ def _solve_tasks(world: World, backend: _Backend, formulation: str,
     return _cut_loop(world, cost, master, backend, deadline, best, lower)
 
 
-def _cut_loop(world: World, cost: np.ndarray, master: _Model, backend: _Backend,
+def _cut_loop(world: World, cost: np.ndarray, master: _Model, backend: Backend,
               deadline: float, best: list[list[int]], lower: float) -> _Outcome:
     """Solve, cut every task-only cycle, repeat; stop on a proved cycle-free master or time."""
     arcs, rounds = master.arcs, 0
@@ -444,7 +450,7 @@ def _walk(succ: np.ndarray, n_agents: int, task: int,
 
 # -- pruning ---------------------------------------------------------------------------------
 
-def _prune(world: World, arcs: _Arcs, upper: float, lower: float, backend: _Backend,
+def _prune(world: World, arcs: _Arcs, upper: float, lower: float, backend: Backend,
            deadline: float) -> tuple[_Arcs, float]:
     """Drop the arcs that no allocation costing at most ``upper`` can use.
 
