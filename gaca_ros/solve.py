@@ -9,16 +9,19 @@ A *label* names what ran, as records, plots and the command line spell it: a dec
 allocator of ``core.algorithms`` (``gaca``, ``cbba-minsum``, ``cbba-discounted``), with
 ``+exchange`` when a decentralized exchange phase follows the auction and ``+refine`` when
 every robot reorders its own route afterwards; or a centralized reference solver of
-:data:`CENTRALIZED` (``milp``, the exact oracle), which takes no suffix.
+:data:`CENTRALIZED` (``milp``, the exact oracle; ``pyvrp``; ``greedy``, cheapest feasible
+insertion), which takes no suffix.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any, Callable, NamedTuple, Sequence
 
 from gaca_ros.core.algorithms import ALGORITHMS
 from gaca_ros.core.cbba import SCORES as CBBA_SCORES
+from gaca_ros.core.schedule import greedy_routes, objective_value
 from gaca_ros.core.simulator import RunResult, check_probability, simulate
 from gaca_ros.core.topology import check_topology
 from gaca_ros.core.world import World, make_world
@@ -104,15 +107,27 @@ def _solve_milp(world: World, settings: RunSettings) -> RunResult:
 
 def _solve_pyvrp(world: World, settings: RunSettings) -> RunResult:
     # PyVRP's hybrid genetic search: a centralized heuristic reference, never a proof.
-    from gaca_ros.oracle.pyvrp_solver import solve_pyvrp
+    from gaca_ros.oracle.pyvrp_solver import refusal, solve_pyvrp
 
+    if (why := refusal(world)) is not None:
+        raise InputError(why)
     run = solve_pyvrp(world, time_limit=settings.time_limit, seed=settings.seed)
     run.extra["centralized"] = True
     return run
 
 
+def _solve_greedy(world: World, settings: RunSettings) -> RunResult:
+    # Cheapest feasible insertion priced by the world's objective: the dispatcher baseline.
+    started = time.perf_counter()
+    routes = greedy_routes(world)
+    return RunResult(world.name, "greedy", objective_value(world, routes), routes,
+                     iterations=None, converged=True, seconds=time.perf_counter() - started,
+                     extra={"centralized": True})
+
+
 #: label -> solver. Adding a centralized reference is one entry; its label takes no suffix.
-CENTRALIZED: dict[str, CentralizedSolver] = {ORACLE_LABEL: _solve_milp, "pyvrp": _solve_pyvrp}
+CENTRALIZED: dict[str, CentralizedSolver] = {ORACLE_LABEL: _solve_milp, "pyvrp": _solve_pyvrp,
+                                             "greedy": _solve_greedy}
 
 
 # -- labels -----------------------------------------------------------------------------------

@@ -30,9 +30,10 @@ CASES = {
     "only-one-robot-can": Case(_world(
         "only-one-robot-can", [[0, 0], {"position": [10, 0], "capabilities": ["lift"]}],
         [{"position": [1, 0], "requires": ["lift"]}, [9, 0]]), 9.0, [[], [1, 0]]),
-    # robot 0 would drive all three (3), its capacity 2 leaves the farthest to robot 1
+    # robot 0 would drive all three (3); capacities 2 and 1 split them as 2 + 1
     "capacity-forces-a-split": Case(_world(
-        "capacity-forces-a-split", [{"position": [0, 0], "capacity": 2}, [20, 0]],
+        "capacity-forces-a-split", [{"position": [0, 0], "capacity": 2},
+                                    {"position": [20, 0], "capacity": 1}],
         [[1, 0], [2, 0], [3, 0]]), 19.0, [[0, 1], [2]]),
     # task 1's deadline 3 is missed after task 0 (opens at 5): the order flips, length 3
     "window-forces-an-order": Case(_world(

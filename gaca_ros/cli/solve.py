@@ -2,10 +2,13 @@
 
 The line is a contract other tools parse::
 
-    {"name", "algorithm", "cost", "routes", "iterations", "converged", "seconds", ...}
+    {"name", "algorithm", "objective", "cost", "routes", "unassigned", "reasons",
+     "iterations", "converged", "seconds", ...}
 
-``cost`` is the summed Euclidean length of ``routes``. The MILP oracle adds ``optimal`` and
-``gap`` and reports ``iterations: null``.
+``cost`` is the world's objective of ``routes`` (the summed length of the paths for the
+paper's ``distance``); ``unassigned`` lists the tasks no route holds and ``reasons`` says
+why for each (``{"3": "no robot has 'lift'"}``, see docs/heterogeneous.md). The MILP oracle
+adds ``optimal`` and ``gap`` and reports ``iterations: null``.
 """
 
 from __future__ import annotations
@@ -14,11 +17,14 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from gaca_ros.cli import UsageError
 from gaca_ros.core.algorithms import ALGORITHMS
 from gaca_ros.core.topology import TOPOLOGIES
-from gaca_ros.core.world import load_worlds
+from gaca_ros.core.schedule import unassigned
+from gaca_ros.core.simulator import RunResult
+from gaca_ros.core.world import World, load_worlds
 from gaca_ros.solve import (CBBA_SCORES, CENTRALIZED, SOLVERS, RunSettings, preflight,
                             resolve_label, solve_world)
 
@@ -71,6 +77,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
+def solve_line(world: World, result: RunResult) -> dict[str, Any]:
+    """The JSON line of one world: the run's, with the objective and the unassigned tasks."""
+    line = result.to_json()
+    reasons = unassigned(world, result.routes)
+    line["objective"] = world.objective
+    line["unassigned"] = sorted(reasons)
+    line["reasons"] = {str(task): why for task, why in sorted(reasons.items())}
+    return line
+
+
 def run(args: argparse.Namespace) -> int:
     settings = settings_from_args(args)
     if args.algorithm in CENTRALIZED and (args.exchange or args.refine):
@@ -78,11 +94,16 @@ def run(args: argparse.Namespace) -> int:
                          f"{args.algorithm} is a centralized solver")
     label = resolve_label(args.algorithm, settings)
     worlds = load_worlds(args.worlds)  # all or nothing: nothing printed on bad input
+    if label == "pyvrp":
+        from gaca_ros.oracle.pyvrp_solver import refusal
+
+        if why := next(filter(None, map(refusal, worlds)), None):
+            raise UsageError(why)
     preflight([label], settings)
     failed = 0
     for world in worlds:
         result = solve_world(world, label, settings)
         failed += not result.converged
-        sys.stdout.write(json.dumps(result.to_json()) + "\n")
+        sys.stdout.write(json.dumps(solve_line(world, result)) + "\n")
         sys.stdout.flush()
     return 1 if failed else 0

@@ -7,6 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
+from gaca_ros.core import schedule
 from gaca_ros.core.world import World
 
 #: Why a run whose robots all stopped is still not converged: they hold different owners.
@@ -56,7 +57,8 @@ def judge_run(world: World, routes: Sequence[Sequence[int]],
     surviving robot stopped on convergence, ``reason`` why not when it is False. A run
     converged when every survivor stopped, all agree on every owner, no task is held by a
     ``lost`` robot and the routes are a valid allocation; only then is the cost the routes'
-    total length (never a robot's own claim), else ``None``.
+    total length, or a heterogeneous world's objective (never a robot's own claim), else
+    ``None``.
     """
     if not stopped or not owners:
         return Verdict(False, reason or "no convergence", None)
@@ -64,9 +66,15 @@ def judge_run(world: World, routes: Sequence[Sequence[int]],
         return Verdict(False, DISAGREEMENT, None)
     if set(owners[0]) & set(lost):
         return Verdict(False, f"tasks still held by lost robots {sorted(lost)}", None)
-    if problems := allocation_problems(world, routes):
+    if world.homogeneous:
+        if problems := allocation_problems(world, routes):
+            return Verdict(False, "; ".join(problems), None)
+        return Verdict(True, None, world.allocation_cost(routes))
+    # a heterogeneous world may leave tasks out (listed by ``schedule.unassigned``), never
+    # break a route's rules; its cost is the world's objective
+    if problems := schedule.allocation_problems(world, routes):
         return Verdict(False, "; ".join(problems), None)
-    return Verdict(True, None, world.allocation_cost(routes))
+    return Verdict(True, None, schedule.objective_value(world, routes))
 
 
 def percent_optimality(cost: float, optimum: float) -> float:

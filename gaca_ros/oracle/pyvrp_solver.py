@@ -11,17 +11,32 @@ is free and a route costs what its open path costs. An unused vehicle is an idle
 PyVRP works on integer distances; they are the world's own (straight lines or its
 ``costs``) scaled by :data:`SCALE` and rounded, and the reported cost is recomputed
 exactly from the routes.
+
+A heterogeneous world maps onto PyVRP when its objective is ``distance``: each robot its
+own routing profile (its travel times at its speed; arcs into tasks it cannot do or reach
+priced prohibitively), durations as service times, windows as PyVRP's (its latest *start*
+is the deadline less the duration), capacity as a load of one per task (PyVRP's penalty cap
+raised to :data:`MAX_PENALTY`, or an excess load pays at this scale). Every task some robot
+can do alone is a required client; when PyVRP finds no allocation placing them all, the
+search is repeated with optional clients whose prize is above any task's detour, so it
+places as many as it can (a prize only just above a detour, so the raised penalties always
+outweigh it). Times are rounded up and deadlines down, so a route PyVRP finds
+feasible is. The ``time`` and ``makespan`` objectives are not PyVRP's (it minimises
+distance and duration sums) and are refused.
 """
 
 from __future__ import annotations
 
 import math
 import time
+import warnings
 
 import numpy as np
 import pyvrp
+from pyvrp.PenaltyManager import PenaltyBoundWarning
 from pyvrp.stop import MaxRuntime
 
+from gaca_ros.core.schedule import allocation_problems, capable, objective_value, route_problem
 from gaca_ros.core.simulator import RunResult
 from gaca_ros.core.world import World
 
@@ -29,17 +44,21 @@ ALGORITHM = "pyvrp"
 #: Distance units per world unit in PyVRP's integer matrix: rounding moves a route by at
 #: most half a unit per edge, 5e-7 of a world unit here.
 SCALE = 1_000_000
+#: PyVRP's cap on its penalty per unit of excess load or time warp in heterogeneous worlds:
+#: above any saving one unit can buy at :data:`SCALE` (its default, 1e5, is a tenth of a
+#: world unit of distance).
+MAX_PENALTY = 1e12
 
 
 def problem_data(world: World) -> pyvrp.ProblemData:
     """The world as a multi-depot VRP: depot ``i`` at robot ``i``'s start, client ``j`` at
     task ``j``, one vehicle per depot, zero-cost arcs into every depot."""
+    if not world.homogeneous:
+        return _hetero_data(world)
     n_a = world.n_agents
-    points = np.vstack([world.agents, world.tasks])
-    locations = [pyvrp.Location(float(p[0]), float(p[1])) for p in points]  # for plots only
     distance = _scaled(travel_matrix(world))
     return pyvrp.ProblemData(
-        locations=locations,
+        locations=_locations(world),
         clients=[pyvrp.Client(location=n_a + j) for j in range(world.n_tasks)],
         depots=[pyvrp.Depot(location=i) for i in range(n_a)],
         vehicle_types=[pyvrp.VehicleType(1, start_depot=i, end_depot=i)
@@ -47,6 +66,66 @@ def problem_data(world: World) -> pyvrp.ProblemData:
         distance_matrices=[distance],
         duration_matrices=[np.zeros_like(distance)],
     )
+
+
+def _locations(world: World) -> list[pyvrp.Location]:
+    """Where PyVRP draws the robots and tasks (its searches use the matrices only)."""
+    points = np.vstack([world.agents, world.tasks])
+    return [pyvrp.Location(float(p[0]), float(p[1])) for p in points]
+
+
+def refusal(world: World) -> str | None:
+    """Why ``world`` does not map onto PyVRP (module docstring), or ``None``."""
+    if world.objective != "distance":
+        return (f"world '{world.name}': PyVRP minimises distance; the '{world.objective}' "
+                f"objective does not map onto it (use milp or greedy)")
+    return None
+
+
+def _hetero_data(world: World, optional: bool = False) -> pyvrp.ProblemData:
+    """A heterogeneous distance world (module docstring): a profile per robot; the tasks
+    some robot can do alone required, or all ``optional``."""
+    if (why := refusal(world)) is not None:
+        raise ValueError(why)
+    n_a, n_t = world.n_agents, world.n_tasks
+    full = np.zeros((n_a + n_t, n_a + n_t))
+    full[:n_a, n_a:] = world.agent_dist
+    full[n_a:, n_a:] = world.task_dist
+    finite = np.isfinite(full)
+    prize = int(np.ceil(2 * full[finite].max(initial=0.0) * SCALE)) + 1  # above a detour
+    forbidden = int(np.ceil(full[finite].sum() * SCALE)) * 100 + prize  # never worth it
+    can = capable(world)
+    distances, durations = [], []
+    for k in range(n_a):
+        off = np.zeros_like(full, dtype=bool)
+        off[:, n_a:] = ~can[k][None, :] | ~finite[:, n_a:]
+        distance = np.where(off, forbidden, _scaled(np.where(finite, full, 0.0)))
+        duration = np.where(off, forbidden, np.ceil(np.where(finite, full, 0.0)
+                                                    / world.speed[k] * SCALE))
+        distance[:, :n_a] = duration[:, :n_a] = 0
+        np.fill_diagonal(distance, 0)
+        np.fill_diagonal(duration, 0)
+        distances.append(distance.astype(np.int64))
+        durations.append(duration.astype(np.int64))
+    loads = any(c is not None for c in world.capacity)
+    clients = []
+    for j in range(n_t):
+        start, end = world.window[j]
+        late = {} if math.isinf(end) else {
+            "tw_late": max(0, int(math.floor((end - world.duration[j]) * SCALE)))}
+        clients.append(pyvrp.Client(
+            location=n_a + j, delivery=[1] if loads else [],
+            service_duration=int(math.ceil(world.duration[j] * SCALE)),
+            tw_early=int(math.ceil(start * SCALE)), prize=prize if optional else 0,
+            required=not optional and any(route_problem(world, k, [j]) is None
+                                          for k in range(n_a)), **late))
+    vehicles = [pyvrp.VehicleType(1, start_depot=k, end_depot=k, profile=k,
+                                  capacity=[n_t if c is None else c] if loads else [])
+                for k, c in enumerate(world.capacity)]
+    return pyvrp.ProblemData(locations=_locations(world), clients=clients,
+                             depots=[pyvrp.Depot(location=i) for i in range(n_a)],
+                             vehicle_types=vehicles, distance_matrices=distances,
+                             duration_matrices=durations)
 
 
 def travel_matrix(world: World) -> np.ndarray:
@@ -66,6 +145,16 @@ def _scaled(matrix: np.ndarray) -> np.ndarray:
     return np.rint(matrix * SCALE).astype(np.int64)
 
 
+def _search(data: pyvrp.ProblemData, time_limit: float, seed: int,
+            hetero: bool) -> pyvrp.Result:
+    options = {"params": pyvrp.SolveParams(penalty=pyvrp.PenaltyParams(
+        max_penalty=MAX_PENALTY))} if hetero else {}
+    with warnings.catch_warnings():  # an infeasible search is answered below, not warned
+        warnings.simplefilter("ignore", PenaltyBoundWarning)
+        return pyvrp.solve(data, MaxRuntime(float(time_limit)), seed=seed,
+                           collect_stats=False, display=False, **options)
+
+
 def solve_pyvrp(world: World, *, time_limit: float = 1.0, seed: int = 0) -> RunResult:
     """PyVRP's best allocation of ``world`` after ``time_limit`` seconds (the oracle's
     shape: world, time limit, seed in; a converged :class:`RunResult` out)."""
@@ -78,15 +167,20 @@ def solve_pyvrp(world: World, *, time_limit: float = 1.0, seed: int = 0) -> RunR
     routes: list[list[int]] = [[] for _ in range(world.n_agents)]
     searched = 0
     if world.n_tasks:
-        result = pyvrp.solve(problem_data(world), MaxRuntime(float(time_limit)), seed=seed,
-                             collect_stats=False, display=False)
-        if not result.is_feasible():  # cannot happen without capacities or time windows
+        hetero = not world.homogeneous
+        result = _search(problem_data(world), time_limit, seed, hetero)
+        if not result.is_feasible() and hetero:  # leave some tasks out
+            result = _search(_hetero_data(world, optional=True), time_limit, seed, hetero)
+        if not result.is_feasible():
             raise RuntimeError(f"PyVRP found no feasible allocation of {world.name}")
         for route in result.best.routes():
             routes[route.vehicle_type()] = [int(a.idx) for a in route.schedule()
                                             if a.is_client()]
         searched = int(result.num_iterations)
-    return RunResult(world.name, ALGORITHM, world.allocation_cost(routes), routes,
+        if problems := allocation_problems(world, routes):  # a prohibitive arc was taken
+            raise RuntimeError(f"PyVRP's allocation of {world.name} breaks the world's "
+                               f"rules: {'; '.join(problems)}")
+    return RunResult(world.name, ALGORITHM, objective_value(world, routes), routes,
                      iterations=None, converged=True, seconds=time.perf_counter() - started,
                      extra={"centralized": True, "optimal": False,
                             "time_limit": float(time_limit), "seed": seed,
