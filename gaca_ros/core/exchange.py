@@ -15,7 +15,9 @@ Protocol, in iterations like GACA's:
 1. Iteration ``k``: every participant proposes at most one move between its own route and
    one other route of ``X_{k-1}`` (:func:`propose`: relocate a segment of 1-3 tasks either
    way, swap two tasks, exchange route tails; each priced by both routes' true lengths,
-   then both routes reordered by :func:`~gaca_ros.core.refine.refine_route`). A proposal
+   then both routes reordered by :func:`~gaca_ros.core.refine.refine_route`; in a
+   heterogeneous world relocations and swaps priced by its objective with every rule
+   kept, ``core.objective_moves``). A proposal
    names the iteration and the digest of ``X_{k-1}`` it applies to and carries the two new
    routes; it travels in the states like an announcement (own proposals of this and the
    previous iteration always, others' where a neighbour cannot hear them directly).
@@ -55,6 +57,7 @@ import numpy as np
 
 from gaca_ros.core.insertion import insertion_detours
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator
+from gaca_ros.core.objective_moves import best_pair_move, pair_gain
 from gaca_ros.core.refine import refine_route
 from gaca_ros.core.topology import Adjacency, world_adjacency
 from gaca_ros.core.world import World
@@ -318,6 +321,9 @@ def propose(world: World, routes: Sequence[Sequence[int]], agent: int,
     k = DEFAULT_NEIGHBOURS if k is None else k
     limit = PROPOSALS if limit is None else limit
     mine = tuple(routes[agent])
+    if not world.homogeneous:
+        return _propose_scored(world, routes, agent, partners(world, routes, agent,
+                                                              candidates, k), limit)
     found: list[tuple[float, int, Routes]] = []
     for b in partners(world, routes, agent, candidates, k):
         theirs = tuple(routes[b])
@@ -338,6 +344,19 @@ def propose(world: World, routes: Sequence[Sequence[int]], agent: int,
                  for _, b, new in found[:limit])
 
 
+def _propose_scored(world: World, routes: Sequence[Sequence[int]], agent: int,
+                    near: Sequence[int], limit: int) -> tuple[Move, ...]:
+    """:func:`propose` for a heterogeneous world: each partner's best relocation or swap
+    priced by the world's objective, feasibility kept (``core.objective_moves``)."""
+    found = []
+    for b in near:
+        gain, new = best_pair_move(world, agent, routes[agent], b, routes[b])
+        if new is not None and gain > EPS:
+            found.append((-gain, b, new))
+    found.sort(key=lambda item: (item[0], item[1]))
+    return tuple(Move(agent, b, new[0], new[1]) for _, b, new in found[:limit])
+
+
 def _swap_back(priced: tuple[float, Routes | None]) -> tuple[float, Routes | None]:
     """A move priced from the partner's side, with its two routes put in (mine, theirs)."""
     delta, new = priced
@@ -352,6 +371,9 @@ def saving(world: World, routes: Sequence[Sequence[int]], move: Move) -> float |
         return None
     if sorted(move.mine + move.theirs) != sorted(tuple(routes[a]) + tuple(routes[b])):
         return None
+    if not world.homogeneous:  # priced by the objective; -inf when a rule would break
+        gain = pair_gain(world, a, routes[a], b, routes[b], move.mine, move.theirs)
+        return gain if gain > EPS else None
     gain = (world.route_cost(a, routes[a]) + world.route_cost(b, routes[b])
             - world.route_cost(a, move.mine) - world.route_cost(b, move.theirs))
     return gain if gain > EPS else None
@@ -388,9 +410,11 @@ def digest(routes: Routes, participants: frozenset[int]) -> str:
     return hashlib.sha1(text.encode()).hexdigest()[:16]
 
 
-def is_partition(routes: Routes, n_tasks: int) -> bool:
+def is_partition(routes: Routes, n_tasks: int, *, complete: bool = True) -> bool:
+    """Every task in exactly one route; at most one when not ``complete`` (a heterogeneous
+    world may leave tasks out)."""
     tasks = [t for r in routes for t in r]
-    return len(tasks) == n_tasks and len(set(tasks)) == n_tasks
+    return len(set(tasks)) == len(tasks) and (len(tasks) == n_tasks or not complete)
 
 
 # -- the wrapper -----------------------------------------------------------------------------
@@ -528,7 +552,8 @@ class ExchangeAgent:
         self._base, self._participants = base, participants
         self._routes, self._iteration, self._digest = routes, 1, base
         self._previous = (0, "")
-        self._done = not is_partition(routes, self.world.n_tasks)
+        self._done = not is_partition(routes, self.world.n_tasks,
+                                      complete=self.world.homogeneous)
         if self._done:
             self._routes = None  # the inner allocators disagree: keep their routes
         self._store = {key: moves for key, moves in self._store.items() if key[1] == base}

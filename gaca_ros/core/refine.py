@@ -19,6 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
+from gaca_ros.core.objective_moves import refine_scored
 from gaca_ros.core.world import World
 
 #: Improvements smaller than this are ignored, so float noise cannot cause cycling.
@@ -91,7 +92,11 @@ def two_opt(world: World, agent: int, route: Sequence[int]) -> list[int]:
 
 
 def refine_route(world: World, agent: int, route: Sequence[int]) -> list[int]:
-    """``route`` reordered by 2-opt and or-opt until neither improves it."""
+    """``route`` reordered by 2-opt and or-opt until neither improves it; in a
+    heterogeneous world the moves are priced by its objective, feasibility kept
+    (``core.objective_moves``)."""
+    if not world.homogeneous:
+        return refine_scored(world, agent, route)
     route = list(route)
     while len(route) >= 2:
         route = two_opt(world, agent, route)

@@ -7,7 +7,8 @@ Robot-indexed arcs ``x[k, i, j]`` (robot ``k`` drives from its start or task ``i
 orders every route (``s[j] >= s[i] + duration[i] + travel/speed[k]`` when the arc is used,
 a big-M row bounded by the horizon), which also rules out task-only cycles of positive
 length; co-located zero-duration pairs get an MTZ row. Tasks placed are maximised first
-(stage 1, solved only when the greedy incumbent leaves a task out that some robot could do
+(stage 1, solved only when the incumbent, greedy insertion polished by
+``core.objective_moves.improve``, leaves a task out that some robot could do
 alone), then the objective with that many tasks placed (stage 2): lexicographic, so no
 weight has to dominate the objective and no tolerance is traded for it. ``optimal`` is True
 only when every stage that ran was proven optimal.
@@ -16,7 +17,7 @@ Solved by HiGHS whatever solver is asked for: CBC 2.10.3 (the binary PuLP bundle
 wrong "optimal" answers on this model (test/hetero_cases.py "faster-robot-takes-far": with a
 MIP start it stops at the start, 11.5, with its root bound 10.76 below it; without one it
 assumes an integral objective, cutoff increment 0.9999). HiGHS takes no MIP start through
-PuLP; the greedy incumbent is kept when the solver finds nothing better.
+PuLP; the incumbent is kept when the solver finds nothing better.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 
 import pulp
 
+from gaca_ros.core.objective_moves import improve
 from gaca_ros.core.schedule import greedy_routes, objective_value, route_problem, visits
 from gaca_ros.core.world import World
 from gaca_ros.oracle.milp import Backend, OracleResult, prepare_solver
@@ -51,7 +53,7 @@ def solve_hetero(world: World, *, time_limit: float = 60.0, threads: int = 1) ->
     started = time.perf_counter()
     deadline = started + time_limit
     prepare_solver(Backend("highs", threads, ""))
-    best = greedy_routes(world)
+    best = improve(world, greedy_routes(world))
     doable = [j for j in range(world.n_tasks)
               if any(route_problem(world, k, [j]) is None for k in range(world.n_agents))]
     proved, arcs = True, 0

@@ -1,0 +1,128 @@
+"""Local-search moves priced by a heterogeneous world's objective, feasibility kept.
+
+The paper's refinement and exchange price moves by edge arithmetic on path lengths
+(``core.refine``, ``core.exchange``), which holds for homogeneous distance worlds only:
+with windows, durations, speeds or the time and makespan objectives a move changes every
+later finish of a route. Here every candidate route is priced whole by
+:func:`~gaca_ros.core.schedule.route_score` (``inf`` when it breaks a rule), so no move can
+make a route infeasible; refine and exchange switch to these moves when
+``World.homogeneous`` is False and keep their own code, and numbers, otherwise.
+
+Moves between two routes keep their task set, so the tasks placed never change. A move is
+better when it lowers the pair's summed score (distance, time) or, for makespan, the pair's
+later finish, or that unchanged and the two finishes' sum: a lexicographic decrease of the
+sorted route finishes, so the searches terminate.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+from gaca_ros.core.schedule import route_score
+from gaca_ros.core.world import World
+
+#: A move must gain more than this (float noise cannot cause cycling).
+EPS = 1e-9
+#: For makespan, a saving on the pair's summed finishes counts at this weight below any
+#: saving on its later finish.
+_TIE_WEIGHT = 1e-6
+#: Longest segment or-opt moves within a route.
+_SEGMENT = 3
+
+Pair = tuple[tuple[int, ...], tuple[int, ...]]
+
+
+def _orders(route: Sequence[int]) -> list[list[int]]:
+    """Every 2-opt reversal and or-opt segment move (1-3 tasks, either way) of ``route``."""
+    route = list(route)
+    n = len(route)
+    out = [route[:i] + route[i:j + 1][::-1] + route[j + 1:]
+           for i in range(n) for j in range(i + 1, n)]
+    for length in range(1, min(_SEGMENT, n - 1) + 1):
+        for i in range(n - length + 1):
+            piece, rest = route[i:i + length], route[:i] + route[i + length:]
+            for p in range(len(rest) + 1):
+                if p == i:
+                    continue
+                out.append(rest[:p] + piece + rest[p:])
+                if length > 1:
+                    out.append(rest[:p] + piece[::-1] + rest[p:])
+    return out
+
+
+def refine_scored(world: World, agent: int, route: Sequence[int]) -> list[int]:
+    """``route`` reordered by its best 2-opt / or-opt move until none lowers its score."""
+    best, score = list(route), route_score(world, agent, route)
+    while len(best) >= 2:
+        found = min(((route_score(world, agent, r), r) for r in _orders(best)),
+                    key=lambda item: item[0])
+        if not found[0] < score - EPS:
+            break
+        score, best = found
+    return best
+
+
+def pair_gain(world: World, a: int, ra: Sequence[int], b: int, rb: Sequence[int],
+              new_a: Sequence[int], new_b: Sequence[int]) -> float:
+    """How much better ``(new_a, new_b)`` is than ``(ra, rb)`` (module docstring); ``-inf``
+    when a new route breaks a rule, never positive unless it is strictly better."""
+    before = (route_score(world, a, ra), route_score(world, b, rb))
+    after = (route_score(world, a, new_a), route_score(world, b, new_b))
+    if math.isinf(max(after)):
+        return -math.inf
+    if world.objective != "makespan":
+        return sum(before) - sum(after)
+    gain = max(before) - max(after)
+    if gain < -EPS:
+        return gain
+    return max(gain, 0.0) + _TIE_WEIGHT * (sum(before) - sum(after))
+
+
+def _candidates(ra: tuple[int, ...], rb: tuple[int, ...]) -> list[Pair]:
+    """Every single-task relocation either way and every swap (in place) of the pair."""
+    out: list[Pair] = []
+    for src, dst, flip in ((ra, rb, False), (rb, ra, True)):
+        for i, task in enumerate(src):
+            rest = src[:i] + src[i + 1:]
+            for p in range(len(dst) + 1):
+                moved = dst[:p] + (task,) + dst[p:]
+                out.append((moved, rest) if flip else (rest, moved))
+    for i, u in enumerate(ra):
+        for j, v in enumerate(rb):
+            out.append((ra[:i] + (v,) + ra[i + 1:], rb[:j] + (u,) + rb[j + 1:]))
+    return out
+
+
+def best_pair_move(world: World, a: int, ra: Sequence[int], b: int,
+                   rb: Sequence[int]) -> tuple[float, Pair | None]:
+    """The best relocation or swap between routes ``ra`` and ``rb``, both then refined:
+    ``(gain, (new ra, new rb))``, or ``(0, None)`` when none gains."""
+    ra, rb = tuple(ra), tuple(rb)
+    best: tuple[float, Pair | None] = (EPS, None)
+    for new_a, new_b in _candidates(ra, rb):
+        gain = pair_gain(world, a, ra, b, rb, new_a, new_b)
+        if gain > best[0]:
+            best = (gain, (new_a, new_b))
+    if best[1] is None:
+        return 0.0, None
+    new = (tuple(refine_scored(world, a, best[1][0])), tuple(refine_scored(world, b,
+                                                                           best[1][1])))
+    return pair_gain(world, a, ra, b, rb, *new), new
+
+
+def improve(world: World, routes: Sequence[Sequence[int]]) -> list[list[int]]:
+    """Centralized local search: each route refined, then the best pair move of all pairs
+    applied until none gains (the oracle's incumbent polish)."""
+    current = [refine_scored(world, k, r) for k, r in enumerate(routes)]
+    while True:
+        best: tuple[float, int, int, Pair | None] = (EPS, -1, -1, None)
+        for a in range(world.n_agents):
+            for b in range(a + 1, world.n_agents):
+                gain, new = best_pair_move(world, a, current[a], b, current[b])
+                if new is not None and gain > best[0]:
+                    best = (gain, a, b, new)
+        _, a, b, new = best
+        if new is None:
+            return current
+        current[a], current[b] = list(new[0]), list(new[1])
