@@ -162,14 +162,19 @@ def _reason(world: World, routes: Routes, task: int) -> str:
     robots = [i for i in robots if route_problem(world, i, [task]) is None]
     if not robots:
         return "deadline unreachable"
-    robots = [i for i in robots if world.capacity[i] is None
-              or len(routes[i]) < world.capacity[i]]
+    robots = [i for i in robots if len(routes[i]) < _room(world, i)]
     if not robots:
         return "capacity"
     if not any(route_problem(world, i, [*routes[i][:p], task, *routes[i][p:]]) is None
                for i in robots for p in range(len(routes[i]) + 1)):
         return "deadline unreachable beside other tasks"
     return "not placed"
+
+
+def _room(world: World, agent: int) -> float:
+    """How many tasks ``agent`` may hold (``inf``: unlimited)."""
+    cap = world.capacity[agent]
+    return math.inf if cap is None else cap
 
 
 def _quoted(labels: Sequence[str]) -> str:
@@ -219,8 +224,7 @@ def _best_place(world: World, agent: int, route: list[int], value: float,
     ``route`` and its position (-1: none feasible)."""
     if not capable(world)[agent, task] or not math.isfinite(world.agent_dist[agent, task]):
         return math.inf, -1
-    cap = world.capacity[agent]
-    if cap is not None and len(route) >= cap:
+    if len(route) >= _room(world, agent):
         return math.inf, -1
     best = (math.inf, -1)
     for pos in range(len(route) + 1):

@@ -60,13 +60,14 @@ class World:
     side: float | None = None
     _extra: dict[str, Any] = field(default_factory=dict, repr=False)
     objective: str = "distance"
-    speed: np.ndarray | None = None
-    capabilities: tuple[frozenset[str], ...] | None = None
-    capacity: tuple[int | None, ...] | None = None
-    requires: tuple[frozenset[str], ...] | None = None
-    duration: np.ndarray | None = None
-    window: np.ndarray | None = None
-    priority: np.ndarray | None = None
+    # None here means "the default", filled in by __post_init__ (never None afterwards)
+    speed: np.ndarray = None  # type: ignore[assignment]
+    capabilities: tuple[frozenset[str], ...] = None  # type: ignore[assignment]
+    capacity: tuple[int | None, ...] = None  # type: ignore[assignment]
+    requires: tuple[frozenset[str], ...] = None  # type: ignore[assignment]
+    duration: np.ndarray = None  # type: ignore[assignment]
+    window: np.ndarray = None  # type: ignore[assignment]
+    priority: np.ndarray = None  # type: ignore[assignment]
     costs: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:

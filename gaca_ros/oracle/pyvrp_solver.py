@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+from typing import Any
 
 import numpy as np
 import pyvrp
@@ -48,6 +49,8 @@ SCALE = 1_000_000
 #: above any saving one unit can buy at :data:`SCALE` (its default, 1e5, is a tenth of a
 #: world unit of distance).
 MAX_PENALTY = 1e12
+#: PyVRP's "no deadline" (its own default for ``tw_late``).
+_NO_DEADLINE = int(np.iinfo(np.int64).max)
 
 
 def problem_data(world: World) -> pyvrp.ProblemData:
@@ -95,7 +98,8 @@ def _hetero_data(world: World, optional: bool = False) -> pyvrp.ProblemData:
     prize = int(np.ceil(2 * full[finite].max(initial=0.0) * SCALE)) + 1  # above a detour
     forbidden = int(np.ceil(full[finite].sum() * SCALE)) * 100 + prize  # never worth it
     can = capable(world)
-    distances, durations = [], []
+    distances: list[Any] = []  # PyVRP's stubs type matrices oddly; they are int64 arrays
+    durations: list[Any] = []
     for k in range(n_a):
         off = np.zeros_like(full, dtype=bool)
         off[:, n_a:] = ~can[k][None, :] | ~finite[:, n_a:]
@@ -111,14 +115,15 @@ def _hetero_data(world: World, optional: bool = False) -> pyvrp.ProblemData:
     clients = []
     for j in range(n_t):
         start, end = world.window[j]
-        late = {} if math.isinf(end) else {
-            "tw_late": max(0, int(math.floor((end - world.duration[j]) * SCALE)))}
+        late = _NO_DEADLINE if math.isinf(end) else max(
+            0, int(math.floor((end - world.duration[j]) * SCALE)))
         clients.append(pyvrp.Client(
             location=n_a + j, delivery=[1] if loads else [],
             service_duration=int(math.ceil(world.duration[j] * SCALE)),
-            tw_early=int(math.ceil(start * SCALE)), prize=prize if optional else 0,
+            tw_early=int(math.ceil(start * SCALE)), tw_late=late,
+            prize=prize if optional else 0,
             required=not optional and any(route_problem(world, k, [j]) is None
-                                          for k in range(n_a)), **late))
+                                          for k in range(n_a))))
     vehicles = [pyvrp.VehicleType(1, start_depot=k, end_depot=k, profile=k,
                                   capacity=[n_t if c is None else c] if loads else [])
                 for k, c in enumerate(world.capacity)]
@@ -141,18 +146,20 @@ def travel_matrix(world: World) -> np.ndarray:
     return full
 
 
-def _scaled(matrix: np.ndarray) -> np.ndarray:
+def _scaled(matrix: np.ndarray) -> Any:
     return np.rint(matrix * SCALE).astype(np.int64)
 
 
 def _search(data: pyvrp.ProblemData, time_limit: float, seed: int,
             hetero: bool) -> pyvrp.Result:
-    options = {"params": pyvrp.SolveParams(penalty=pyvrp.PenaltyParams(
-        max_penalty=MAX_PENALTY))} if hetero else {}
+    stop = MaxRuntime(float(time_limit))
+    if not hetero:  # the paper's call, as it always was
+        return pyvrp.solve(data, stop, seed=seed, collect_stats=False, display=False)
+    params = pyvrp.SolveParams(penalty=pyvrp.PenaltyParams(max_penalty=MAX_PENALTY))
     with warnings.catch_warnings():  # an infeasible search is answered below, not warned
         warnings.simplefilter("ignore", PenaltyBoundWarning)
-        return pyvrp.solve(data, MaxRuntime(float(time_limit)), seed=seed,
-                           collect_stats=False, display=False, **options)
+        return pyvrp.solve(data, stop, seed=seed, collect_stats=False, display=False,
+                           params=params)
 
 
 def solve_pyvrp(world: World, *, time_limit: float = 1.0, seed: int = 0) -> RunResult:
