@@ -44,7 +44,7 @@ def test_improve_and_refine_keep_every_rule_and_never_worsen(world):
     start = greedy_routes(world)
     better = improve(world, start)
     assert allocation_problems(world, better) == []
-    assert sorted(t for r in better for t in r) == sorted(t for r in start for t in r)
+    assert {t for r in better for t in r} >= {t for r in start for t in r}
     assert allocation_key(world, better) <= allocation_key(world, start)
     for agent, route in enumerate(start):
         again = refine_route(world, agent, route)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-from gaca_ros.core.schedule import route_score
+from gaca_ros.core.schedule import greedy_routes, route_score
 from gaca_ros.core.world import World
 
 #: A move must gain more than this (float noise cannot cause cycling).
@@ -113,7 +113,9 @@ def best_pair_move(world: World, a: int, ra: Sequence[int], b: int,
 
 def improve(world: World, routes: Sequence[Sequence[int]]) -> list[list[int]]:
     """Centralized local search: each route refined, then the best pair move of all pairs
-    applied until none gains (the oracle's incumbent polish)."""
+    applied until none gains; then every left-out task that now fits is inserted (more
+    placed is better, :func:`~gaca_ros.core.schedule.allocation_key`) and the search goes
+    on. The oracle's incumbent polish."""
     current = [refine_scored(world, k, r) for k, r in enumerate(routes)]
     while True:
         best: tuple[float, int, int, Pair | None] = (EPS, -1, -1, None)
@@ -123,6 +125,10 @@ def improve(world: World, routes: Sequence[Sequence[int]]) -> list[list[int]]:
                 if new is not None and gain > best[0]:
                     best = (gain, a, b, new)
         _, a, b, new = best
-        if new is None:
+        if new is not None:
+            current[a], current[b] = list(new[0]), list(new[1])
+            continue
+        grown = greedy_routes(world, current)  # the moves may have made room for a task
+        if sum(map(len, grown)) == sum(map(len, current)):
             return current
-        current[a], current[b] = list(new[0]), list(new[1])
+        current = [refine_scored(world, k, r) for k, r in enumerate(grown)]
