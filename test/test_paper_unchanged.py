@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from gaca_ros.core.generate import paper_worlds
-from gaca_ros.solve import RunSettings, solve_world
+from gaca_ros.service import RunSettings, solve_world
 
 BASELINE = json.loads((Path(__file__).parent / "data" / "paper_baseline.json").read_text())
 WORLDS = {w.name: w for w in paper_worlds(3, sizes=(5, 10))}

@@ -25,8 +25,8 @@ from gaca_ros.core.topology import TOPOLOGIES
 from gaca_ros.core.schedule import unassigned
 from gaca_ros.core.simulator import RunResult
 from gaca_ros.core.world import World, load_worlds
-from gaca_ros.solve import (CBBA_SCORES, CENTRALIZED, SOLVERS, RunSettings, preflight,
-                            resolve_label, solve_world)
+from gaca_ros.service import (CBBA_SCORES, CENTRALIZED, SOLVERS, RunSettings, preflight,
+                              resolve_label, solve_world)
 
 _DEFAULTS = RunSettings()
 
