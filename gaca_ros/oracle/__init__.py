@@ -9,7 +9,7 @@ from typing import Any
 
 from gaca_ros.oracle.solvers import SOLVERS
 
-_LAZY = {"FORMULATIONS": "milp", "OracleResult": "milp", "solve_optimal": "milp",
+_LAZY = {"FORMULATIONS": "milp", "OracleResult": "result", "solve_optimal": "milp",
          "solve_brute_force": "brute_force"}
 
 __all__ = ["FORMULATIONS", "SOLVERS", "OracleResult", "solve_brute_force", "solve_optimal"]

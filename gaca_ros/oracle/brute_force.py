@@ -18,7 +18,7 @@ from functools import lru_cache
 
 from gaca_ros.core.schedule import allocation_key, objective_value, route_score
 from gaca_ros.core.world import World
-from gaca_ros.oracle.milp import OracleResult
+from gaca_ros.oracle.result import OracleResult
 
 #: Enumeration is ``N_a ** N_t`` assignments and ``N_t!`` orders; beyond these it is slow.
 MAX_TASKS = 8

@@ -1,23 +1,16 @@
 """Exact MILP oracle for heterogeneous fleets: capabilities, capacity, windows, durations,
-speeds, and the three objectives (the formulation and its measured limits are in
-docs/heterogeneous.md).
+speeds and the three objectives. docs/heterogeneous.md states the formulation and its
+measured limits.
 
-Robot-indexed arcs ``x[k, i, j]`` (robot ``k`` drives from its start or task ``i`` to task
-``j``) exist only where ``k`` may do ``j`` alone in time; one start time ``s[j]`` per task
-orders every route (``s[j] >= s[i] + duration[i] + travel/speed[k]`` when the arc is used,
-a big-M row bounded by the horizon), which also rules out task-only cycles of positive
-length; co-located zero-duration pairs get an MTZ row. Tasks placed are maximised first
-(stage 1, solved only when the incumbent, greedy insertion polished by
-``core.objective_moves.improve``, leaves a task out that some robot could do
-alone), then the objective with that many tasks placed (stage 2): lexicographic, so no
-weight has to dominate the objective and no tolerance is traded for it. ``optimal`` is True
-only when every stage that ran was proven optimal.
-
-Solved by HiGHS whatever solver is asked for: CBC 2.10.3 (the binary PuLP bundles) returns
-wrong "optimal" answers on this model (test/hetero_cases.py "faster-robot-takes-far": with a
-MIP start it stops at the start, 11.5, with its root bound 10.76 below it; without one it
-assumes an integral objective, cutoff increment 0.9999). HiGHS takes no MIP start through
-PuLP; the incumbent is kept when the solver finds nothing better.
+Robot-indexed arcs ``x[k, i, j]`` exist only where robot ``k`` may do ``j`` alone in time;
+one start time per task orders every route (big-M rows bounded by a horizon, which also
+rule out task-only cycles of positive length; zero-length arcs get an MTZ row). Tasks
+placed first, then the objective, lexicographically (no weight has to dominate the
+objective): stage 1 asks for one task more than the incumbent (greedy insertion polished by
+``core.objective_moves.improve``) only when it leaves out a task some robot could do alone;
+stage 2 minimises with that many placed, the incumbent passed as HiGHS's
+``objective_bound``, so "infeasible" proves it optimal. HiGHS whatever solver is asked for:
+PuLP's CBC 2.10.3 returned a wrong "optimal" on this model (docs/heterogeneous.md).
 """
 
 from __future__ import annotations
@@ -31,7 +24,7 @@ import pulp
 from gaca_ros.core.objective_moves import improve
 from gaca_ros.core.schedule import greedy_routes, objective_value, route_problem, visits
 from gaca_ros.core.world import World
-from gaca_ros.oracle.milp import Backend, OracleResult, prepare_solver
+from gaca_ros.oracle.result import OracleResult, swallow_highs_banner
 
 FORMULATION = "hetero-time"
 #: Arcs whose bound on the start-time slack is below this need no ordering row.
@@ -52,7 +45,10 @@ def solve_hetero(world: World, *, time_limit: float = 60.0, threads: int = 1) ->
     """The best allocation of ``world`` by (tasks placed, objective), proved when it can."""
     started = time.perf_counter()
     deadline = started + time_limit
-    prepare_solver(Backend("highs", threads, ""))
+    try:
+        swallow_highs_banner()
+    except ImportError:
+        raise ValueError("solver 'highs' is not available (pip install highspy)") from None
     best = improve(world, greedy_routes(world))
     doable = [j for j in range(world.n_tasks)
               if any(route_problem(world, k, [j]) is None for k in range(world.n_agents))]

@@ -15,12 +15,9 @@ More (design notes, measurements): docs/modules.md, ``gaca_ros.oracle.milp``.
 from __future__ import annotations
 
 import math
-import os
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
-from functools import cache
 from typing import Sequence
 
 import numpy as np
@@ -29,8 +26,8 @@ from pulp.apis.coin_api import COIN_CMD, PULP_CBC_CMD
 
 from gaca_ros.core.insertion import slot_costs
 from gaca_ros.core.refine import two_opt
-from gaca_ros.core.simulator import RunResult
 from gaca_ros.core.world import World
+from gaca_ros.oracle.result import OracleResult, swallow_highs_banner
 from gaca_ros.oracle.solvers import SOLVERS
 
 FORMULATIONS = ("dfj", "mtz")
@@ -62,34 +59,6 @@ ARCS_PER_SECOND = 100_000
 class OutOfTime(RuntimeError):
     """The oracle cannot answer this world within its limits (the message says why): it
     is answered without an optimum, at once."""
-
-
-@dataclass
-class OracleResult:
-    """The oracle's answer for one world.
-
-    ``gap`` is ``(cost - lower_bound) / cost`` (0 when proved optimal or when cost is 0).
-    ``cut_rounds`` counts master re-solves caused by DFJ cuts; ``arcs`` is the number of arc
-    variables left in the master after pruning.
-    """
-
-    name: str
-    cost: float
-    routes: list[list[int]]
-    optimal: bool
-    gap: float
-    seconds: float
-    solver: str
-    formulation: str
-    cut_rounds: int
-    lower_bound: float
-    arcs: int
-
-    def as_run(self) -> RunResult:
-        """The ``gaca solve`` line; always converged: an oracle result is a valid allocation."""
-        return RunResult(self.name, "milp", self.cost, self.routes, iterations=None,
-                         converged=True, seconds=self.seconds,
-                         extra={"optimal": self.optimal, "gap": self.gap})
 
 
 @dataclass(frozen=True)
@@ -150,26 +119,6 @@ class Backend:
                           warmStart=warm, options=list(CBC_OPTIONS))
         solver.tmpDir = self.tmp_dir
         return solver
-
-
-@cache
-def _swallow_highs_banner() -> None:
-    """Make the process's first HiGHS object with stdout (fd 1) pointed at /dev/null.
-
-    HiGHS prints a banner from C++ when the first ``Highs`` object of a process is built,
-    before PuLP can set ``output_flag=False``; later objects print nothing.
-    """
-    import highspy
-
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 1)
-            highspy.Highs()
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
 
 
 def solve_optimal(
@@ -242,7 +191,7 @@ def prepare_solver(backend: Backend) -> None:
         hint = "pip install highspy" if backend.name == "highs" else "reinstall PuLP"
         raise ValueError(f"solver {backend.name!r} is not available ({hint})")
     if backend.name == "highs":
-        _swallow_highs_banner()
+        swallow_highs_banner()
 
 
 def _solve_tasks(world: World, backend: Backend, formulation: str,

@@ -1,28 +1,17 @@
 """PyVRP (hybrid genetic search) as the centralized reference where the MILP cannot prove.
 
 A *centralized* heuristic: one process sees the whole world and searches for ``time_limit``
-seconds. It gives the best known cost at sizes the exact oracle cannot solve (100 robots
-and more), so large benchmarks have something honest to compare against; it proves
-nothing (``optimal`` is always False).
+seconds; it proves nothing (``optimal`` is always False). Open paths are modelled exactly:
+every robot start is its own depot with one vehicle, and every arc into a depot costs
+nothing. PyVRP works on integers: the world's own distances (straight lines or its
+``costs``) scaled by :data:`SCALE` and rounded; the reported cost is recomputed exactly.
 
-The open paths are modelled exactly: every robot start is its own depot with one vehicle
-that starts and ends there, and every arc into a depot costs nothing, so the "return" leg
-is free and a route costs what its open path costs. An unused vehicle is an idle robot.
-PyVRP works on integer distances; they are the world's own (straight lines or its
-``costs``) scaled by :data:`SCALE` and rounded, and the reported cost is recomputed
-exactly from the routes.
-
-A heterogeneous world maps onto PyVRP when its objective is ``distance``: each robot its
-own routing profile (its travel times at its speed; arcs into tasks it cannot do or reach
-priced prohibitively), durations as service times, windows as PyVRP's (its latest *start*
-is the deadline less the duration), capacity as a load of one per task (PyVRP's penalty cap
-raised to :data:`MAX_PENALTY`, or an excess load pays at this scale). Every task some robot
-can do alone is a required client; when PyVRP finds no allocation placing them all, the
-search is repeated with optional clients whose prize is above any task's detour, so it
-places as many as it can (a prize only just above a detour, so the raised penalties always
-outweigh it). Times are rounded up and deadlines down, so a route PyVRP finds
-feasible is. The ``time`` and ``makespan`` objectives are not PyVRP's (it minimises
-distance and duration sums) and are refused.
+A heterogeneous world maps onto it when its objective is ``distance``: a routing profile per
+robot (its speed; arcs into tasks it cannot do or reach priced prohibitively), durations as
+service times, windows, capacity as a load of one per task; tasks some robot can do alone
+are required, or optional with a prize when no allocation places them all. Times round up
+and deadlines down, so PyVRP's feasible is feasible. ``time`` and ``makespan`` are refused.
+docs/heterogeneous.md.
 """
 
 from __future__ import annotations
