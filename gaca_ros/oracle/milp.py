@@ -15,12 +15,9 @@ More (design notes, measurements): docs/modules.md, ``gaca_ros.oracle.milp``.
 from __future__ import annotations
 
 import math
-import os
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
-from functools import cache
 from typing import Sequence
 
 import numpy as np
@@ -29,8 +26,8 @@ from pulp.apis.coin_api import COIN_CMD, PULP_CBC_CMD
 
 from gaca_ros.core.insertion import slot_costs
 from gaca_ros.core.refine import two_opt
-from gaca_ros.core.simulator import RunResult
 from gaca_ros.core.world import World
+from gaca_ros.oracle.result import OracleResult, swallow_highs_banner
 from gaca_ros.oracle.solvers import SOLVERS
 
 FORMULATIONS = ("dfj", "mtz")
@@ -62,34 +59,6 @@ ARCS_PER_SECOND = 100_000
 class OutOfTime(RuntimeError):
     """The oracle cannot answer this world within its limits (the message says why): it
     is answered without an optimum, at once."""
-
-
-@dataclass
-class OracleResult:
-    """The oracle's answer for one world.
-
-    ``gap`` is ``(cost - lower_bound) / cost`` (0 when proved optimal or when cost is 0).
-    ``cut_rounds`` counts master re-solves caused by DFJ cuts; ``arcs`` is the number of arc
-    variables left in the master after pruning.
-    """
-
-    name: str
-    cost: float
-    routes: list[list[int]]
-    optimal: bool
-    gap: float
-    seconds: float
-    solver: str
-    formulation: str
-    cut_rounds: int
-    lower_bound: float
-    arcs: int
-
-    def as_run(self) -> RunResult:
-        """The ``gaca solve`` line; always converged: an oracle result is a valid allocation."""
-        return RunResult(self.name, "milp", self.cost, self.routes, iterations=None,
-                         converged=True, seconds=self.seconds,
-                         extra={"optimal": self.optimal, "gap": self.gap})
 
 
 @dataclass(frozen=True)
@@ -132,7 +101,7 @@ class _Outcome:
 
 
 @dataclass(frozen=True)
-class _Backend:
+class Backend:
     """Makes PuLP solver objects for one solver name; files go to a private temp dir."""
 
     name: str
@@ -152,26 +121,6 @@ class _Backend:
         return solver
 
 
-@cache
-def _swallow_highs_banner() -> None:
-    """Make the process's first HiGHS object with stdout (fd 1) pointed at /dev/null.
-
-    HiGHS prints a banner from C++ when the first ``Highs`` object of a process is built,
-    before PuLP can set ``output_flag=False``; later objects print nothing.
-    """
-    import highspy
-
-    sys.stdout.flush()
-    saved = os.dup(1)
-    try:
-        with open(os.devnull, "wb") as null:
-            os.dup2(null.fileno(), 1)
-            highspy.Highs()
-    finally:
-        os.dup2(saved, 1)
-        os.close(saved)
-
-
 def solve_optimal(
     world: World,
     *,
@@ -180,7 +129,9 @@ def solve_optimal(
     formulation: str = "dfj",
     threads: int = 1,
 ) -> OracleResult:
-    """Minimum total travel distance allocation of ``world`` (proved, or honestly bounded).
+    """Minimum total travel distance allocation of ``world`` (proved, or honestly bounded);
+    a heterogeneous world (``World.homogeneous`` False) goes to ``oracle.hetero_milp``,
+    whatever ``solver`` and ``formulation`` say.
 
     ``time_limit`` (seconds) covers the whole run, cut loop included: it is checked before
     and passed to every solver call, so a run overshoots it by at most about one model
@@ -190,13 +141,17 @@ def solve_optimal(
     1e-5, HiGHS's ``mip_abs_gap`` 1e-6), with relative gap 0.
     """
     _check_options(solver, time_limit, formulation, threads)
+    if not world.homogeneous:  # its own formulation; the paper's below stays as it was
+        from gaca_ros.oracle.hetero_milp import solve_hetero
+
+        return solve_hetero(world, time_limit=time_limit, threads=threads)
     started = time.perf_counter()
     if model_size(world) > MAX_ARCS:
         raise OutOfTime(f"model too large: {world.n_agents} agents x {world.n_tasks} tasks "
                         f"is {model_size(world)} arc variables > {MAX_ARCS}")
     with tempfile.TemporaryDirectory(prefix="gaca-oracle-") as tmp_dir:
-        backend = _Backend(solver, threads, tmp_dir)
-        _prepare(backend)
+        backend = Backend(solver, threads, tmp_dir)
+        prepare_solver(backend)
         if world.n_tasks == 0:
             outcome = _Outcome([[] for _ in range(world.n_agents)], True, 0.0, 0, 0)
         else:
@@ -230,16 +185,16 @@ def _check_options(solver: str, time_limit: float, formulation: str, threads: in
         raise ValueError("threads must be a positive integer")
 
 
-def _prepare(backend: _Backend) -> None:
+def prepare_solver(backend: Backend) -> None:
     """Fail early and clearly if the solver is missing; keep HiGHS's banner off stdout."""
     if not backend.make(mip=True, seconds=1.0, warm=False).available():
         hint = "pip install highspy" if backend.name == "highs" else "reinstall PuLP"
         raise ValueError(f"solver {backend.name!r} is not available ({hint})")
     if backend.name == "highs":
-        _swallow_highs_banner()
+        swallow_highs_banner()
 
 
-def _solve_tasks(world: World, backend: _Backend, formulation: str,
+def _solve_tasks(world: World, backend: Backend, formulation: str,
                  deadline: float) -> _Outcome:
     """Heuristic incumbent, arc pruning, then the cut loop on the pruned master."""
     cost = _node_costs(world)
@@ -259,7 +214,7 @@ def _solve_tasks(world: World, backend: _Backend, formulation: str,
     return _cut_loop(world, cost, master, backend, deadline, best, lower)
 
 
-def _cut_loop(world: World, cost: np.ndarray, master: _Model, backend: _Backend,
+def _cut_loop(world: World, cost: np.ndarray, master: _Model, backend: Backend,
               deadline: float, best: list[list[int]], lower: float) -> _Outcome:
     """Solve, cut every task-only cycle, repeat; stop on a proved cycle-free master or time."""
     arcs, rounds = master.arcs, 0
@@ -431,7 +386,7 @@ def _walk(succ: np.ndarray, n_agents: int, task: int,
 
 # -- pruning ---------------------------------------------------------------------------------
 
-def _prune(world: World, arcs: _Arcs, upper: float, lower: float, backend: _Backend,
+def _prune(world: World, arcs: _Arcs, upper: float, lower: float, backend: Backend,
            deadline: float) -> tuple[_Arcs, float]:
     """Drop the arcs that no allocation costing at most ``upper`` can use.
 
