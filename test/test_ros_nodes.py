@@ -32,6 +32,7 @@ from gaca_ros.ros.coordinator_node import CoordinatorNode  # noqa: E402
 from gaca_ros.ros.oracle_node import OracleNode  # noqa: E402
 from gaca_ros.ros import robot_node  # noqa: E402
 from gaca_ros.ros.fault_robot_node import FaultRobotNode  # noqa: E402
+from gaca_ros.ros.fleet_mode.robot_node import requested_mode  # noqa: E402
 from gaca_ros.ros.robot_node import RobotNode, make_robots  # noqa: E402
 from gaca_ros.trust import (COORDINATOR_IDENTITY, KEYSTORE_ENV, Keystore, Trust,  # noqa: E402
                             create_keystore)
@@ -232,6 +233,33 @@ def test_robot_ids_run_several_robots_in_one_process(executor, ros_context):
     single = make_robots(context=ros_context, parameter_overrides=overrides(robot_id=4))
     add(executor, *single)
     assert [(n.get_name(), n.robot_id) for n in single] == [("robot_4", 4)]
+
+
+def test_a_robot_process_builds_no_node_but_its_robots(executor, ros_context, monkeypatch,
+                                                       tmp_path):
+    """Issue 24: a probe node created and destroyed before the robots (to read their ids)
+    left robots unheard at start-up. The ids now come from the process's arguments."""
+    built = []
+    real_init = rclpy.node.Node.__init__
+
+    def recording(self, node_name, *args, **kwargs):
+        built.append(node_name)
+        real_init(self, node_name, *args, **kwargs)
+
+    monkeypatch.setattr(rclpy.node.Node, "__init__", recording)
+    params_file = tmp_path / "robots.params.yaml"
+    params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"robot_ids": [3, 6]}},
+                                           "/robot_6": {"ros__parameters": {"robot_ids": [9]}}}))
+    argv = ["robot", "--ros-args", "-p", "robot_ids:=[1]", "--params-file", str(params_file)]
+    add(executor, *make_robots(args=argv, context=ros_context))
+    add(executor, *make_robots(args=["robot", "--ros-args", "-p", "robot_id:=8"],
+                               context=ros_context))
+    assert built == ["robot_3", "robot_6", "robot_8"]
+    assert requested_mode(["robot", "--ros-args", "-p", "mode:=fleet", "-p",
+                           "robot_ids:=[4, 5]"]) == ("fleet", [4, 5])
+    with pytest.raises(ValueError, match="robot_ids must be a list of integers"):
+        make_robots(args=["robot", "--ros-args", "-p", "robot_ids:=[a]"], context=ros_context)
+    assert built == ["robot_3", "robot_6", "robot_8"]
 
 
 def test_robot_outside_the_world_stays_idle(executor, spin_until, ros_context):

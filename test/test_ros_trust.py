@@ -74,7 +74,6 @@ from gaca_ros import codec  # noqa: E402
 from gaca_ros.codec import ResultMessage, WorldMessage  # noqa: E402
 from gaca_ros.core.simulator import simulate  # noqa: E402
 from gaca_ros.ros import qos, topics  # noqa: E402
-from gaca_ros.ros.robot_node import PROBE_NODE  # noqa: E402
 from gaca_ros.ros.supervise import FleetProcess, start_node, stop_processes  # noqa: E402
 
 FORGER = Path(__file__).with_name("ros_forger.py")
@@ -262,9 +261,8 @@ def test_robots_started_with_a_robot_id_get_unique_node_names(ros_context, ros_d
                               stderr=subprocess.DEVNULL) for k in (1, 3)]
     node = rclpy.create_node("name_probe", context=ros_context)
     try:
-        def others() -> list[str]:  # the processes' robots, not their start-up probes
-            return sorted(n for n in node.get_node_names()
-                          if n not in ("name_probe", PROBE_NODE))
+        def others() -> list[str]:  # the processes' nodes: their robots and nothing else
+            return sorted(n for n in node.get_node_names() if n != "name_probe")
 
         wait_until(lambda: len(others()) >= 2, what="two robot nodes in the graph")
         assert others() == ["robot_1", "robot_3"]

@@ -54,7 +54,7 @@ from gaca_ros.core.generate import protocol_worlds
 from gaca_ros.core.world import World, load_worlds
 from gaca_ros.experiment import parse_algorithms
 from gaca_ros.records import RecordWriter
-from gaca_ros.ros import params, qos, topics
+from gaca_ros.ros import params, qos, startup, topics
 from gaca_ros.ros.rejects import log_rejected
 from gaca_ros.solve import ORACLE_LABEL, RunSettings
 from gaca_ros.trust import COORDINATOR_IDENTITY, UNAUTHENTICATED, Trust, TrustError
@@ -436,6 +436,7 @@ def _superseded(result: ResultMessage) -> bool:
 
 
 def main(args: list[str] | None = None) -> int:
+    startup.begin("coordinator")
     rclpy.init(args=args)
     try:
         node = CoordinatorNode()
@@ -444,6 +445,7 @@ def main(args: list[str] | None = None) -> int:
         rclpy.try_shutdown()
         return 2
     try:
+        startup.announce_heard([node])
         rclpy.spin_until_future_complete(node, node.done)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

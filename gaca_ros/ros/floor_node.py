@@ -22,12 +22,11 @@ import time
 from pathlib import Path
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from gaca_ros.ros import qos
+from gaca_ros.ros import qos, startup
 from gaca_ros.ros.robot_node import make_executor
 
 #: Topic of the floor's messages, apart from the robots' states.
@@ -122,29 +121,28 @@ def _round_seconds(robot: FloorRobot, rounds: int) -> float:
     return (robot.finished - robot.started) / rounds
 
 
-def _declare(node: Node, name: str, default, description: str):
-    return node.declare_parameter(name, default, ParameterDescriptor(
-        description=description, read_only=True)).value
+#: The floor's parameters (``-p`` or a parameter file) and their defaults: robots of this
+#: process, robots of the whole floor fleet, rounds to run, characters per message, where
+#: the figures go.
+PARAMETERS = {"robot_ids": [0], "fleet_size": 20, "rounds": 50, "payload_bytes": 2000,
+              "out_path": "floor.json"}
 
 
 def main(args: list[str] | None = None) -> None:
     """Run this process's floor robots, write the figures, exit."""
+    startup.begin("floor")
     rclpy.init(args=args)
     nodes: list[FloorRobot] = []
     try:
-        probe = Node("floor_probe", enable_rosout=False, start_parameter_services=False)
-        ids = list(_declare(probe, "robot_ids", [0], "robots of this process"))
-        fleet_size = _declare(probe, "fleet_size", 20, "robots of the whole floor fleet")
-        rounds = _declare(probe, "rounds", 50, "rounds to run")
-        payload = _declare(probe, "payload_bytes", 2000, "characters per message")
-        out_path = _declare(probe, "out_path", "floor.json", "where the figures go")
-        # the probe is not destroyed: rclpy 7.1.6 can spin for ever in destroy_node
-        # (destroy_when_not_in_use) on a loaded machine; shutdown takes it along
+        # read without a probe node (see robot_node.requested_parameter)
+        given = {**PARAMETERS, **startup.process_parameters(args)}
+        ids, fleet_size, rounds, payload, out_path = (given[name] for name in PARAMETERS)
         nodes = [FloorRobot(i, fleet_size=fleet_size, rounds=rounds, payload_bytes=payload)
                  for i in ids]
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
+        startup.announce_heard(nodes)
         while not all(node.matched() for node in nodes):
             executor.spin_once(timeout_sec=0.05)
         cpu, wall = _cpu_seconds(), time.monotonic()

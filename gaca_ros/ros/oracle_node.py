@@ -39,7 +39,7 @@ from std_msgs.msg import String
 from gaca_ros import codec
 from gaca_ros.codec import CodecError, OracleMessage, WorldMessage
 from gaca_ros.core.world import World
-from gaca_ros.ros import params, qos, topics
+from gaca_ros.ros import params, qos, startup, topics
 from gaca_ros.ros.rejects import log_rejected
 from gaca_ros.trust import ORACLE_IDENTITY, UNAUTHENTICATED, Trust, TrustError
 
@@ -172,9 +172,11 @@ class OracleNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
+    startup.begin("oracle")
     rclpy.init(args=args)
     node = OracleNode()
     try:
+        startup.announce_heard([node])
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -68,7 +68,7 @@ from std_msgs.msg import String
 from gaca_ros import codec
 from gaca_ros.codec import CodecError, Counters, ResultMessage, StateMessage, WorldMessage
 from gaca_ros.core.state_checks import StateError, check_state
-from gaca_ros.ros import params, qos, topics
+from gaca_ros.ros import params, qos, startup, topics
 from gaca_ros.ros.limits import WorkLimits
 from gaca_ros.ros.rejects import log_rejected
 from gaca_ros.ros.rounds import Outcome, RoundSync, RoundTiming, start_world
@@ -88,9 +88,6 @@ SPOOFED = "spoofed"
 #: Texts longer than this are decoded without the shared cache, which holds its keys: 512
 #: cached messages near the byte limit would pin gigabytes.
 LARGE_TEXT = 256 * 1024
-#: Name of the short-lived node that reads ``robot_id``/``robot_ids`` before the robots
-#: exist (it shows in the graph for a moment at start-up).
-PROBE_NODE = "robot_parameter_probe"
 #: Seconds ``destroy_node`` waits for a worker inside a long step before it goes on.
 WORKER_JOIN = 2.0
 #: States of a world this robot has not started yet (per robot of the world): kept and
@@ -196,7 +193,7 @@ class RobotNode(Node):
 
     def __init__(self, robot_id: int | None = None, **kwargs) -> None:
         if robot_id is None:  # the name is fixed now: read the id before the node exists
-            robot_id = _probe_parameter("robot_id", **kwargs)
+            robot_id = requested_parameter("robot_id", None, **kwargs)
         kwargs["parameter_overrides"] = [*kwargs.get("parameter_overrides", ()),
                                          Parameter("robot_id", value=robot_id)]
         super().__init__(topics.robot_node_name(robot_id), **kwargs)
@@ -504,37 +501,41 @@ class RobotNode(Node):
         return path
 
 
-def make_robots(node_class: type[RobotNode] = RobotNode, **node_kwargs) -> list[RobotNode]:
+def make_robots(node_class: type[RobotNode] = RobotNode, args: Sequence[str] | None = None,
+                **node_kwargs) -> list[RobotNode]:
     """The robots of this process: one per ``robot_ids`` entry, else one for ``robot_id``.
 
+    ``args``: the process's arguments as ``rclpy.init`` got them (default ``sys.argv``);
     ``node_kwargs`` go to every node (e.g. ``context=`` for tests with private contexts).
     """
-    ids = _probe_parameter("robot_ids", **node_kwargs)
-    if not ids:
-        return [node_class(**node_kwargs)]
+    ids = requested_parameter("robot_ids", args, **node_kwargs)
+    if not isinstance(ids, list) or not all(type(i) is int for i in ids):
+        raise ValueError(f"robot_ids must be a list of integers, got {ids!r}")
     if len(set(ids)) != len(ids):
         raise ValueError(f"robot_ids {ids} repeats an id")
+    if not ids:
+        ids = [requested_parameter("robot_id", args, **node_kwargs)]
     return [node_class(robot_id, **node_kwargs) for robot_id in ids]
 
 
-def _probe_parameter(name: str, **node_kwargs):
-    """Robot parameter ``name`` as the process's arguments set it, read by a probe node
-    that owns no DDS endpoint: a node's name is fixed when it is built, so the robot's id
-    must be known before its node exists.
+def requested_parameter(name: str, args: Sequence[str] | None, **node_kwargs):
+    """Robot parameter ``name`` as this process sets it for every node, before any node
+    exists (a node's name is fixed when it is built, so the robot's id must be known
+    first): ``parameter_overrides`` in ``node_kwargs``, else the node's ``cli_args``, else
+    the process's ``args`` (:func:`~gaca_ros.ros.startup.process_parameters`), else the
+    default. The robot node declares it again, with its type and range.
 
-    A RobotNode cannot serve as the probe: measured with 20 robot processes, destroying a
-    node's state and world readers and creating the same readers again in the same
-    participant left the new ones deaf for the whole run in about half the runs.
+    Not a probe node: creating and destroying one in the process before the robots (even
+    one with no endpoint of its own but ``/parameter_events``) left robots unheard at
+    start-up, and a RobotNode as the probe left its re-created readers deaf (measured with
+    20 robot processes; ``docs/ros_reliability.md``).
     """
-    overrides = [*node_kwargs.get("parameter_overrides", ()),
-                 Parameter("start_type_description_service", value=False)]
-    probe = Node(PROBE_NODE, **{**node_kwargs, "parameter_overrides": overrides},
-                 start_parameter_services=False, enable_rosout=False)
-    try:
-        return getattr(params.declare(probe, [p for p in params.ROBOT if p.name == name]),
-                       name)
-    finally:
-        probe.destroy_node()
+    for override in reversed(node_kwargs.get("parameter_overrides", ())):
+        if override.name == name:
+            return override.value
+    given = {**startup.process_parameters(args),
+             **startup.process_parameters(node_kwargs.get("cli_args") or [])}
+    return given.get(name, params.defaults(params.ROBOT)[name])
 
 
 def make_executor(**kwargs) -> Executor:
@@ -548,15 +549,16 @@ def make_executor(**kwargs) -> Executor:
 
 def main(args: list[str] | None = None, node_class: type[RobotNode] = RobotNode) -> None:
     """Spin this process's robots until Ctrl-C or shutdown, then destroy them."""
+    startup.begin(node_class.__name__)
     rclpy.init(args=args)
     from gaca_ros.ros.fleet_mode import robot_node as fleet_robot
 
-    mode, ids = fleet_robot.requested_mode()
+    mode, ids = fleet_robot.requested_mode(args)
     if mode == "fleet":  # -p mode:=fleet (docs/fleet_mode.md)
         fleet_robot.main(robot_ids=ids)
         return
     try:
-        nodes = make_robots(node_class)
+        nodes = make_robots(node_class, args)
     except (KeyboardInterrupt, ExternalShutdownException):
         rclpy.try_shutdown()
         return
@@ -573,6 +575,7 @@ def spin_until_shutdown(nodes: Sequence[Node]) -> None:
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
+        startup.announce_heard(nodes)
         # spin_once in a loop: the events executor's spin() dispatches nothing in rclpy 7.1.6
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.5)

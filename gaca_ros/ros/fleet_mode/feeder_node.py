@@ -23,7 +23,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from gaca_ros.core.online.scenario import Scenario, Task, load_scenario
-from gaca_ros.ros import params, qos, topics
+from gaca_ros.ros import params, qos, startup, topics
 from gaca_ros.ros.fleet_mode import wire
 from gaca_ros.ros.fleet_mode.config import FEEDER
 from gaca_ros.ros.robot_node import spin_until_shutdown as spin
@@ -122,6 +122,7 @@ class FeederNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
+    startup.begin('task_feeder')
     rclpy.init(args=args)
     spin([FeederNode()])
 

@@ -34,7 +34,7 @@ from visualization_msgs.msg import MarkerArray
 
 from gaca_ros.codec import CodecError
 from gaca_ros.core.online.scenario import load_scenario
-from gaca_ros.ros import params, qos, topics
+from gaca_ros.ros import params, qos, startup, topics
 from gaca_ros.ros.fleet_mode import wire
 from gaca_ros.ros.fleet_mode.config import OBSERVER
 from gaca_ros.ros.fleet_mode.robot_node import goal_task_id
@@ -278,6 +278,7 @@ def path_length(path: list[tuple[float, float, float]]) -> float:
 
 
 def main(args: list[str] | None = None) -> None:
+    startup.begin('fleet_observer')
     rclpy.init(args=args)
     node = ObserverNode()
     try:

@@ -32,7 +32,7 @@ from visualization_msgs.msg import MarkerArray
 from gaca_ros.codec import CodecError
 from gaca_ros.core.online.robot import OnlineRobot, OnlineSettings, RobotState
 from gaca_ros.core.online.scenario import Task
-from gaca_ros.ros import params, qos, topics
+from gaca_ros.ros import params, qos, startup, topics
 from gaca_ros.ros.fleet_mode import wire
 from gaca_ros.ros.fleet_mode.config import FLEET_ROBOT
 from gaca_ros.ros.fleet_mode.gate import RoundGate
@@ -315,25 +315,13 @@ class FleetRobotNode(Node):
                                   throttle_duration_sec=LOG_THROTTLE)
 
 
-def requested_mode(**node_kwargs: Any) -> tuple[str, list[int]]:
-    """The ``mode`` and ``robot_ids`` parameters of this process, read by a probe node that
-    owns no DDS endpoint (so ``robot`` can pick its kind of node before making any).
-
-    Not even a ``/clock`` reader: with ``use_sim_time`` the probe would subscribe to it,
-    and a reader destroyed and created again in the same participant can stay deaf (seen
-    here: a robot that never heard its clock or its pose in a run of 13 processes)."""
-    overrides = [*node_kwargs.pop("parameter_overrides", ()),
-                 Parameter("start_type_description_service", value=False),
-                 Parameter("use_sim_time", value=False)]
-    probe = Node("robot_mode_probe", **node_kwargs, parameter_overrides=overrides,
-                 start_parameter_services=False, enable_rosout=False,
-                 automatically_declare_parameters_from_overrides=True)
-    try:
-        mode = probe.get_parameter_or("mode", Parameter("mode", value="")).value
-        ids = probe.get_parameter_or("robot_ids", Parameter("robot_ids", value=[])).value
-        return str(mode), [int(i) for i in ids]
-    finally:
-        probe.destroy_node()
+def requested_mode(args: Sequence[str] | None = None) -> tuple[str, list[int]]:
+    """The ``mode`` and ``robot_ids`` parameters of this process (``args`` as ``rclpy.init``
+    got them), read without a node, so ``robot`` can pick its kind of node before making
+    any (see :func:`gaca_ros.ros.robot_node.requested_parameter` for why no probe node).
+    """
+    given = startup.process_parameters(args)
+    return str(given.get("mode", "")), [int(i) for i in given.get("robot_ids", [])]
 
 
 def make_fleet_robots(ids: Sequence[int], **node_kwargs: Any) -> list[FleetRobotNode]:

@@ -42,7 +42,7 @@ from std_msgs.msg import String
 
 from gaca_ros.codec import CodecError
 from gaca_ros.core.online.scenario import Scenario, load_scenario
-from gaca_ros.ros import params, qos, topics
+from gaca_ros.ros import params, qos, startup, topics
 from gaca_ros.ros.fleet_mode.config import FLEET_SIM
 from gaca_ros.ros.fleet_mode.motion import Body
 from gaca_ros.ros.fleet_mode.poses import pose_stamped
@@ -249,6 +249,7 @@ def _stamp(seconds: float) -> Time:
 
 
 def main(args: list[str] | None = None) -> None:
+    startup.begin('fleet_sim')
     rclpy.init(args=args)
     node = FleetSimNode()
     try:
