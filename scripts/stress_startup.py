@@ -44,17 +44,6 @@ def _load() -> str:
     return "load " + " ".join(f"{v:.2f}" for v in os.getloadavg())
 
 
-def heard_robots(node, names: dict[str, int]) -> set[int]:
-    """Robots (of ``names``: node name -> id) whose state writer and reader are on the graph."""
-    def owners(infos) -> set[str]:
-        return {info.node_name for info in infos}
-
-    state = node.resolve_topic_name(topics.STATE)
-    both = owners(node.get_publishers_info_by_topic(state)) & \
-        owners(node.get_subscriptions_info_by_topic(state))
-    return {names[name] for name in both if name in names}
-
-
 def graph_view(node, name: str) -> str:
     """What the observer's graph holds of robot node ``name`` and of the state topic."""
     state = node.resolve_topic_name(topics.STATE)
@@ -84,8 +73,7 @@ def dump_silent(proc: FleetProcess, keep: Path, tag: str) -> str:
 def run_round(node, executor, specs, *, run_dir: Path, env: dict[str, str], timeout: float,
               keep: Path, index: int) -> tuple[list[float], list[str]]:
     """One round: (start seconds of the robots heard, descriptions of the silent ones)."""
-    names = {topics.robot_node_name(spec.parameters["robot_ids"][0]): spec.parameters[
-        "robot_ids"][0] for spec in specs}
+    ids = [spec.parameters["robot_ids"][0] for spec in specs]
     processes: list[FleetProcess] = []
     heard_at: dict[int, float] = {}
     silent: list[str] = []
@@ -97,13 +85,13 @@ def run_round(node, executor, specs, *, run_dir: Path, env: dict[str, str], time
         while len(heard_at) < len(specs) and time.monotonic() - spawned < timeout:
             executor.spin_once(timeout_sec=LOOK_PERIOD)
             now = time.monotonic()
-            for robot in heard_robots(node, names) - set(heard_at):
+            for robot in startup.robots_heard(node).intersection(ids) - set(heard_at):
                 heard_at[robot] = now - spawned
             for proc in processes:
                 if proc.popen.poll() is not None:
                     raise RuntimeError(f"{proc.spec.label} exited with {proc.popen.returncode}"
                                        f" at start-up; see {proc.log_path}")
-        for proc, robot in zip(processes, names.values()):
+        for proc, robot in zip(processes, ids):
             if robot not in heard_at:
                 tag = f"round{index}-{proc.spec.label}"
                 silent.append(f"round {index}: {proc.spec.label} (pid {proc.popen.pid}) "

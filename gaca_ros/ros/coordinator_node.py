@@ -31,7 +31,6 @@ from __future__ import annotations
 import colorsys
 import json
 import random
-import re
 import secrets
 import sys
 import time
@@ -61,7 +60,6 @@ from gaca_ros.trust import COORDINATOR_IDENTITY, UNAUTHENTICATED, Trust, TrustEr
 
 __all__ = ["CoordinatorNode", "Job", "fleet_roles", "job_run", "main"]  # Job, job_run: tests
 
-_ROBOT_NAME = re.compile(r"robot_(0|[1-9][0-9]*)")
 #: Seconds between two looks at the graph (node names, world publishers).
 GRAPH_PERIOD = 0.5
 #: Seconds a coordinator waits after another coordinator's world ended before publishing
@@ -76,7 +74,7 @@ def fleet_roles(names: list[tuple[str, str]], namespace: str) -> tuple[set[int],
     """(robot ids, whether the oracle is there, coordinators) among ``names``, the graph's
     (node name, namespace) pairs, counting only nodes in ``namespace``."""
     mine = [name for name, ns in names if ns == namespace]
-    robots = {int(m.group(1)) for name in mine if (m := _ROBOT_NAME.fullmatch(name))}
+    robots = {int(m.group(1)) for name in mine if (m := startup.ROBOT_NAME.fullmatch(name))}
     return robots, topics.ORACLE_NODE in mine, mine.count(topics.COORDINATOR_NODE)
 
 
@@ -186,7 +184,9 @@ class CoordinatorNode(Node):
         once about another coordinator or another world publisher."""
         robots, oracle, coordinators = fleet_roles(self.get_node_names_and_namespaces(),
                                                    self.get_namespace())
-        self._robots_present, self._coordinators = robots, coordinators
+        # a robot counts once its state endpoints are seen too, not its name alone
+        self._robots_present = robots & startup.robots_heard(self)
+        self._coordinators = coordinators
         if oracle and not self._oracle_present and self._running:
             self._oracle_progress = time.monotonic()
             waiting = [self._requested[e.world.name] for e in self.campaign.awaiting_oracle()
@@ -222,11 +222,14 @@ class CoordinatorNode(Node):
             self.count_subscribers(topics.STATE) >= robots
 
     def _missing(self) -> str:
-        """The roles not yet seen on the graph, for the log (empty: none)."""
-        count = len(self._robots_present.intersection(range(max(self._agents,
-                                                                 self._robots))))
+        """The roles not yet heard on the graph, for the log, by name (empty: none)."""
+        ids = range(max(self._agents, self._robots))
+        count = len(self._robots_present.intersection(ids))
+        unheard = ", ".join(topics.robot_node_name(i) for i in ids
+                            if i not in self._robots_present)
         out = [] if count >= self._robots else [f"{self._robots - count} of "
-                                                f"{self._robots} robot node(s)"]
+                                                f"{self._robots} robot node(s) (not heard: "
+                                                f"{unheard})"]
         if self.params.use_oracle and not self._oracle_present:
             out.append("the oracle node")
         return " and ".join(out)

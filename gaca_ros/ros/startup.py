@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import faulthandler
 import os
+import re
 import signal
 import sys
 import time
@@ -25,8 +26,12 @@ import yaml
 from rclpy.node import Node
 from rclpy.parameter import get_parameter_value, parameter_value_to_python
 
+from gaca_ros.ros import topics
+
 #: The start line's marker, for tools that read a node's log.
 START_MARK = "node process started"
+#: A robot node's name (:func:`gaca_ros.ros.topics.robot_node_name`), its id in group 1.
+ROBOT_NAME = re.compile(r"robot_(0|[1-9][0-9]*)")
 #: Seconds between two looks at the graph until another process's node is seen.
 LOOK_PERIOD = 0.25
 
@@ -57,6 +62,21 @@ def announce_heard(nodes: Sequence[Node]) -> None:
                                     f"after start: {len(others)} other node(s) seen")
 
     timer = first.create_timer(LOOK_PERIOD, look)
+
+
+def robots_heard(node: Node) -> set[int]:
+    """Ids of the robot nodes (``robot_<id>`` in ``node``'s namespace) whose state writer and
+    reader are both on ``node``'s graph: a robot node that is listed but whose endpoints
+    are not is not heard (seen at start-up: a robot alive and spinning whose state
+    endpoints the others never discovered)."""
+    state = node.resolve_topic_name(topics.STATE)
+
+    def owners(infos) -> set[str]:
+        return {i.node_name for i in infos if i.node_namespace == node.get_namespace()}
+
+    both = owners(node.get_publishers_info_by_topic(state)) & \
+        owners(node.get_subscriptions_info_by_topic(state))
+    return {int(m.group(1)) for name in both if (m := ROBOT_NAME.fullmatch(name))}
 
 
 def process_parameters(args: Sequence[str] | None = None) -> dict[str, Any]:
