@@ -262,6 +262,38 @@ def test_a_robot_process_builds_no_node_but_its_robots(executor, ros_context, mo
     assert built == ["robot_3", "robot_6", "robot_8"]
 
 
+def test_a_finished_robot_answers_a_laggard_with_its_final_state(executor, spin_until,
+                                                                 wait_until, ros_context):
+    """Issue 24 (``test_injected_loss_is_recovered_by_resends`` failing under load): a
+    robot that missed the deciding round's states and every final state resends its own,
+    and a robot that has stopped must answer with its final state (``RoundSync`` does);
+    the node used to drop states of a finished world unread, so the laggard waited for
+    round timeouts and reported other iterations than the simulator."""
+    world = random_world(2, 4, seed=3)
+    add(executor, *(RobotNode(i, context=ros_context) for i in range(2)))
+    listener = Listener(executor, ros_context, [(topics.STATE, String, qos.state(2)),
+                                                (topics.RESULT, String, qos.result())])
+    listener.publisher(topics.WORLD, qos.world()).publish(String(data=codec.encode_world(
+        WorldMessage("lag:1", world, "gaca"))))
+    spin_until(lambda: len(listener.got[topics.RESULT]) == 2, "both robots' results")
+
+    def states():
+        return [(m.data, codec.decode_state(m.data, world_id="lag:1", algorithm="gaca",
+                                            n_agents=2, n_tasks=4))
+                for m in listener.got[topics.STATE]]
+
+    lagging = next(text for text, s in reversed(states()) if s.sender == 1 and not s.final)
+    finals = sum(s.final for _, s in states() if s.sender == 0)
+    laggard = listener.publisher(topics.STATE, qos.state(2))
+
+    def resend() -> None:  # as the laggard does while stuck (answers are rate-limited)
+        laggard.publish(String(data=lagging))
+        executor.spin_once(timeout_sec=0.05)
+
+    wait_until(lambda: sum(s.final for _, s in states() if s.sender == 0) > finals,
+               step=resend, what="robot 0 to answer the laggard with its final state")
+
+
 def test_robot_outside_the_world_stays_idle(executor, spin_until, ros_context):
     """The robot must be seen to receive the world and decide to stay idle (its log line on
     ``/rosout``), so the test cannot pass because the world never arrived."""

@@ -399,8 +399,12 @@ class RobotNode(Node):
         and reports why, but the node lives on for the next world.
         """
         sync = run.sync
-        if sync is None or sync.finished:
-            return  # a state queued behind the world's end (or before it could start)
+        if sync is None:
+            return  # a state queued before the world could start
+        if sync.finished:  # a laggard's state: the synchroniser answers with our final one
+            with suppress(CodecError):
+                self._publish_states(run, list(action(time.monotonic())))
+            return
         timeouts, lost = sync.counters.timeouts, set(sync.counters.lost_peers)
         try:
             out = list(action(time.monotonic()))
