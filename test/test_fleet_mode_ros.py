@@ -27,6 +27,16 @@ from gaca_ros.ros.fleet_mode.run import FleetModeConfig, WallTiming, run_fleet  
 slow = pytest.mark.slow
 
 
+def test_the_sim_start_names_the_robots_it_started_without():
+    """Issue 24: a robot process the sim started but never heard is named in the start
+    message, which the observer logs (the log ``gaca fleet`` shows) and writes out."""
+    from gaca_ros.ros.fleet_mode.sim_node import parse_start, parse_unheard, start_message
+
+    text = start_message(12.5, {3, 1})
+    assert (parse_start(text), parse_unheard(text)) == (12.5, [1, 3])
+    assert parse_unheard(start_message(1.0)) == [] and parse_unheard("not json") == []
+
+
 def test_fleet_robot_declares_its_table(ros_context):
     from rclpy.parameter import Parameter
 

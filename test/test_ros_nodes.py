@@ -368,6 +368,27 @@ def test_coordinator_records_missing_robots_as_a_failed_world(executor, spin_unt
     assert not record.converged and "no result from robot(s) [0, 1]" in record.reason
 
 
+def test_coordinator_names_a_robot_whose_node_is_listed_but_never_heard(
+        executor, spin_until, ros_context, tmp_path):
+    """Issue 24: a robot process that starts and is never heard (seen: its node listed,
+    its state endpoints never) is named when the start timeout passes; the coordinator
+    used to count it by its node name and warn that it started "without " nobody."""
+    (tmp_path / "w.json").write_text(dump_worlds([random_world(2, 3, seed=0, name="half")]))
+    listener = Listener(executor, ros_context, [("/rosout", Log, qos.result())])
+    add(executor, RobotNode(0, context=ros_context), rclpy.create_node(
+        topics.robot_node_name(1), context=ros_context))  # listed, no state endpoints
+    add(executor, CoordinatorNode(context=ros_context, parameter_overrides=overrides(
+        worlds_file=str(tmp_path / "w.json"), out=str(tmp_path / "r.jsonl"),
+        algorithms="cbba", use_oracle=False, startup_timeout=1.0, world_timeout=0.5)))
+
+    def warnings() -> list[str]:
+        return [m.msg for m in listener.got["/rosout"]
+                if m.name == topics.COORDINATOR_NODE and "starting without" in m.msg]
+
+    spin_until(warnings, "the coordinator's start-timeout warning")
+    assert "1 of 2 robot node(s) (not heard: robot_1)" in warnings()[0]
+
+
 @pytest.mark.parametrize("node_class, table, configs", [
     (RobotNode, params.ROBOT, ["robot.yaml"]),
     (FaultRobotNode, params.FAULT_ROBOT, ["robot.yaml", "fault_robot.yaml"]),

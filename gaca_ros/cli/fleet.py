@@ -79,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     ros = {"isolation": fleet.isolation, "domain_id": fleet.domain_id,
            "wall_seconds": round(fleet.seconds, 3), "time_scale": args.time_scale,
            "robots_per_process": args.robots_per_process, "exit": fleet.exit_code,
-           "statuses": fleet.observed.get("statuses")}
+           "statuses": fleet.observed.get("statuses"),
+           "unheard": fleet.observed.get("unheard", [])}
     _, summary = write_fleet_outputs(args.out, scenario, fleet.observed,
                                      algorithm=args.algorithm, settings=config.rules, ros=ros)
     online = summary["online"]
@@ -89,6 +90,9 @@ def run(args: argparse.Namespace) -> int:
         print(f"{name:<8} {figures['done']:>5} {len(figures['lost']):>5} "
               f"{figures['duplicated']:>4} {figures['distance']['total']:>10.2f} "
               f"{figures['epochs']:>6} {figures['makespan'] or 0:>9.2f}")
+    if ros["unheard"]:
+        print(f"started without robot(s) {ros['unheard']}: their processes started but were "
+              "never heard within the sim's wait_timeout (see the fleet logs)")
     extra = ", bag" if args.record else ""
     print(f"wrote {', '.join(OUTPUT_FILES)}{extra} to {args.out} "
           f"({fleet.seconds:.1f} s wall, isolation {fleet.isolation})")

@@ -39,7 +39,7 @@ from gaca_ros.ros.fleet_mode import wire
 from gaca_ros.ros.fleet_mode.config import OBSERVER
 from gaca_ros.ros.fleet_mode.robot_node import goal_task_id
 from gaca_ros.ros.robot_node import spin_until_shutdown as spin
-from gaca_ros.ros.fleet_mode.sim_node import parse_start
+from gaca_ros.ros.fleet_mode.sim_node import parse_start, parse_unheard
 
 #: Exit code when the deadline passed before every task was done.
 DEADLINE_EXIT = 3
@@ -127,6 +127,7 @@ class ObserverNode(Node):
         self.robots = [r for r, _ in self.scenario.robots] + [j.robot for j in self.scenario.joins]
         self.log = EventLog()
         self.start: float | None = None
+        self.unheard: list[int] = []  # initial robots the sim started without
         self.paths: dict[int, list[tuple[float, float, float]]] = {}
         self.state_messages = 0
         self.state_bytes = 0
@@ -179,6 +180,11 @@ class ObserverNode(Node):
         start = parse_start(msg.data)
         if start is not None and self.start is None:
             self.start = start
+            self.unheard = parse_unheard(msg.data)
+            if self.unheard:  # this log is what ``gaca fleet`` shows as it runs
+                self.get_logger().warning(
+                    f"the scenario starts without robot(s) {self.unheard}: started but "
+                    "never heard on the state topic (see the fleet_sim log)")
 
     def _on_tasks(self, msg: String) -> None:
         try:
@@ -265,7 +271,7 @@ class ObserverNode(Node):
                "paths": {str(r): p for r, p in sorted(self.paths.items())},
                "distance": {str(r): path_length(p) for r, p in sorted(self.paths.items())},
                "messages": self.state_messages, "bytes": self.state_bytes,
-               "statuses": self.statuses, "exit": code}
+               "statuses": self.statuses, "unheard": self.unheard, "exit": code}
         FsPath(self.params.events_path).write_text(json.dumps(out), encoding="utf-8")
         if self.bag is not None:
             self.bag.close()

@@ -27,7 +27,7 @@ import signal
 import time
 from functools import partial
 from pathlib import Path as FsPath
-from typing import Any
+from typing import Any, Sequence
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -64,8 +64,17 @@ def robot_groups(scenario: Scenario, per_process: int) -> list[list[int]]:
     return sorted(groups)
 
 
-def start_message(start: float) -> str:
-    return json.dumps({"kind": "sim_start", "time": start})
+def start_message(start: float, unheard: Sequence[int] = ()) -> str:
+    """The sim's start (ROS time) and the initial robots it never heard (started without)."""
+    return json.dumps({"kind": "sim_start", "time": start, "unheard": sorted(unheard)})
+
+
+def parse_unheard(text: str) -> list[int]:
+    """The robots a ``/fleet/sim/start`` message says the sim never heard (else none)."""
+    try:
+        return [int(r) for r in json.loads(text).get("unheard", [])]
+    except (ValueError, TypeError, AttributeError):
+        return []
 
 
 def parse_start(text: str) -> float | None:
@@ -218,19 +227,23 @@ class FleetSimNode(Node):
         if self.start is not None:
             return
         initial = {r for r, _ in self.scenario.robots}
+        unheard = initial - set(self._wall_heard)
         wall = time.monotonic()
-        if initial <= set(self._wall_heard):
+        if not unheard:
             if self._all_heard_at is None:
                 self._all_heard_at = wall
             ready = wall - self._all_heard_at >= self.params.start_margin
         else:
             ready = wall - self._created > self.params.wait_timeout
             if ready:
-                self.get_logger().warning(f"robots {sorted(initial - set(self._wall_heard))} "
-                                          "never heard; starting without them")
+                self.get_logger().warning(
+                    f"{', '.join(topics.robot_node_name(r) for r in sorted(unheard))} never "
+                    f"heard within wait_timeout {self.params.wait_timeout} s (processes "
+                    f"{sorted({self._process_of.get(r, '?') for r in unheard})}); starting "
+                    "without them")
         if ready:
             self.start = self.now
-            self._start_pub.publish(String(data=start_message(self.start)))
+            self._start_pub.publish(String(data=start_message(self.start, unheard)))
             self.get_logger().info(f"scenario {self.scenario.name!r} starts at ROS time "
                                    f"{self.start:.3f}")
 
