@@ -35,7 +35,7 @@ from gaca_ros.ros.domain import DomainLease
 from gaca_ros.ros.fleet_spec import fleet_nodes
 from gaca_ros.ros.netns import MULTICAST_ROUTE
 from gaca_ros.ros.supervise import FleetProcess, stop_processes
-from gaca_ros.ros.netns import SUBNET, Host, Lan, LanUnavailable, lan_env, start_fleet
+from gaca_ros.ros.netns import SUBNET, Host, Isolation, Lan, LanUnavailable, lan_env, start_fleet
 
 pytestmark = pytest.mark.slow  # namespaces, links and fleets of processes
 
@@ -43,11 +43,14 @@ pytestmark = pytest.mark.slow  # namespaces, links and fleets of processes
 PLACEMENT = {"coordinator": 0, "robot_0": 0, "robot_1": 1, "robot_2": 1, "robot_3": 2}
 #: The host whose cable the cut test pulls: robot 3's, alone on it.
 CUT_HOST = 2
-#: The coordinator's wait for a world's results in the cut test.
-CUT_WORLD_TIMEOUT = 5.0
+#: The coordinator's wait for a world's results in the cut test: the survivors of a world
+#: without robot 3 need ``dropout_timeout`` and their rounds within it, also on a busy
+#: machine (5 s left that to chance under a CPU hog).
+CUT_WORLD_TIMEOUT = 8.0
 #: How long the cable stays out: longer than the world in progress at the cut and the next
 #: world may take together (each is bounded by ``world_timeout``), so that next world runs
-#: from start to end without robot 3.
+#: from start to end without robot 3; shorter than Fast DDS's participant lease (20 s), so
+#: robot 3 is not forgotten and rediscovered but heard again on the same match.
 CUT_SECONDS = 2 * CUT_WORLD_TIMEOUT + 1.0
 CUT_TIMING = {"round_timeout": 1.0, "dropout_timeout": 2.0}
 #: A closed job in the coordinator's log ("[3/8] lan-2 gaca: cost ...").
@@ -147,18 +150,33 @@ def test_hosts_talk_ip_over_their_own_links_only(lan):
 
 class LinkCut(threading.Thread):
     """Pulls ``host``'s cable once ``after_jobs`` jobs are done and plugs it back
-    ``seconds`` later, noting how many jobs were done at each moment: the worlds that ran
-    entirely with every link up are then known from the coordinator's log alone."""
+    ``seconds`` later, noting how many jobs were done just before and just after each
+    change (``ip`` takes a while, longer on a busy machine, and a job may close meanwhile):
+    which worlds ran entirely with every link up, and which entirely without robot 3's,
+    are then known from the coordinator's log alone."""
 
     def __init__(self, lan: Lan, host: Host, log: Path, *, after_jobs: int,
                  seconds: float) -> None:
         super().__init__(name="link-cut", daemon=True)
         self.lan, self.host, self.log = lan, host, log
         self.after_jobs, self.seconds = after_jobs, seconds
-        self.done_at_cut: int | None = None
-        self.done_at_restore: int | None = None
+        #: Jobs done (just before, just after) the cable was pulled, and put back.
+        self.at_cut: tuple[int, int] | None = None
+        self.at_restore: tuple[int, int] | None = None
         self.error: BaseException | None = None
         self.halt = threading.Event()
+
+    def hit(self, worlds: Sequence[World]) -> list[World]:
+        """The worlds that may have run while a cable change happened: every one not done
+        before the cut began, up to the one in progress when the restore had taken."""
+        assert self.at_cut is not None and self.at_restore is not None
+        return list(worlds[self.at_cut[0]:self.at_restore[1] + 1])
+
+    def without(self, worlds: Sequence[World]) -> list[World]:
+        """The worlds that started after the cut had taken (the one in progress then had
+        ended) and were done before the restore began."""
+        assert self.at_cut is not None and self.at_restore is not None
+        return list(worlds[self.at_cut[1] + 1:self.at_restore[0]])
 
     def jobs_done(self) -> int:
         try:
@@ -171,13 +189,15 @@ class LinkCut(threading.Thread):
             while self.jobs_done() < self.after_jobs:
                 if self.halt.wait(0.01):
                     return
-            self.done_at_cut = self.jobs_done()  # read before the cut: a safe lower bound
+            before = self.jobs_done()
             self.lan.set_link(self.host, False)
+            self.at_cut = (before, self.jobs_done())
             try:
                 self.halt.wait(self.seconds)
             finally:
+                before = self.jobs_done()
                 self.lan.set_link(self.host, True)
-            self.done_at_restore = self.jobs_done()  # read after: a safe upper bound
+                self.at_restore = (before, self.jobs_done())
         except BaseException as exc:  # noqa: BLE001 - re-raised in the test's thread
             self.error = exc
 
@@ -186,6 +206,32 @@ class LinkCut(threading.Thread):
         self.join()
         if self.error is not None:
             raise self.error
+
+
+def test_a_job_closing_while_the_cable_is_pulled_is_not_taken_as_run_without_it(tmp_path):
+    """``ip`` takes a while on a busy machine: a job that closes while it pulls the cable
+    was in progress at the cut, so the first world run wholly without the cable is the
+    one after the next. The cut test used to take the world after the last job seen
+    before the cut, and failed under load when that job closed just then."""
+    log = tmp_path / "coordinator.log"
+
+    def close_job() -> None:
+        done = len(JOB_LINE.findall(log.read_text())) if log.exists() else 0
+        with log.open("a") as fh:
+            fh.write(f"[INFO] [gaca_coordinator]: [{done + 1}/12] lan-{done} gaca: cost 1\n")
+
+    class SlowSwitch:  # every cable change lets one job close meanwhile
+        def set_link(self, host: Host, up: bool) -> None:
+            close_job()
+
+    close_job(), close_job()
+    host = Host(CUT_HOST, "10.77.0.3", Isolation("localhost"), "stub")  # never run on
+    cut = LinkCut(SlowSwitch(), host, log, after_jobs=2, seconds=0.0)  # type: ignore[arg-type]
+    cut.start()
+    cut.finish()
+    worlds = lan_worlds(12)
+    assert (cut.at_cut, cut.at_restore) == ((2, 3), (3, 4))
+    assert cut.hit(worlds) == worlds[2:5] and cut.without(worlds) == []
 
 
 @dataclass
@@ -288,18 +334,19 @@ def test_cutting_a_host_link_mid_run_neither_hangs_nor_hides_it(lan, tmp_path, h
                          world_timeout=CUT_WORLD_TIMEOUT, timeout=hang_guard)
     assert sorted(run.records) == sorted(w.name for w in worlds)
     assert run.code == (0 if all(r.converged for r in run.records.values()) else 1)
-    assert cut.done_at_cut is not None and cut.done_at_restore is not None, \
+    assert cut.at_cut is not None and cut.at_restore is not None, \
         "the coordinator's log never showed the jobs the cut waits for"
-    hit = worlds[cut.done_at_cut:cut.done_at_restore + 1]
+    hit, without = cut.hit(worlds), cut.without(worlds)
     clean = [w for w in worlds if w not in hit]
     assert len(hit) >= 2 and worlds[-1] in clean  # the cut fell mid-run, the run went on
     for world in clean:
         assert_like_simulator(run.records[world.name], world)
-    without = worlds[cut.done_at_cut + 1]  # started and ended with the cable out
-    record = run.records[without.name]
-    assert record.converged, record.reason
-    assert record.extra["lost"] == [3] and record.routes[3] == []
-    assert allocation_problems(without, record.routes) == []
+    assert without, f"no world ran wholly with the cable out ({cut.at_cut}, {cut.at_restore})"
+    for world in without:
+        record = run.records[world.name]
+        assert record.converged, record.reason
+        assert record.extra["lost"] == [3] and record.routes[3] == []
+        assert allocation_problems(world, record.routes) == []
     for world in hit:
         record = run.records[world.name]
         if record.converged:
