@@ -107,6 +107,35 @@ def test_late_reordered_states_leave_the_allocation_unchanged(tmp_path, hang_gua
     assert summary.ok and (record.routes, record.iterations) == (sim.routes, sim.iterations)
 
 
+def test_a_robot_process_says_it_started_and_was_heard_and_shows_its_stacks(
+        ros_context, ros_domain_id, wait_until, hang_guard, tmp_path):
+    """Issue 24: a robot that started and was never heard printed nothing. Its first line
+    is now written before any DDS work, its second once another process's node is on its
+    graph, and SIGUSR1 dumps its threads' stacks into the same log."""
+    rclpy = pytest.importorskip("rclpy")
+    from gaca_ros.ros import startup
+
+    log = tmp_path / "robot_4.log"
+    with log.open("wb") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "gaca_ros.ros.robot_node", "--ros-args",
+                                 "-p", "robot_id:=4"], env=netns.dds_env(ros_domain_id),
+                                cwd=tmp_path, start_new_session=True, stdout=out,
+                                stderr=subprocess.STDOUT)
+    other = rclpy.create_node("another_process", context=ros_context)  # for it to hear
+    try:
+        wait_until(lambda: "heard on the graph" in log.read_text(), what="the heard line")
+        first, *rest = log.read_text().splitlines()
+        assert first == f"[RobotNode] {startup.START_MARK}: pid {proc.pid}"
+        assert any("[robot_4]: heard on the graph" in line for line in rest)
+        proc.send_signal(signal.SIGUSR1)
+        wait_until(lambda: "in spin_until_shutdown" in log.read_text(), what="its stacks")
+        assert proc.poll() is None  # the dump does not stop it
+    finally:
+        other.destroy_node()
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=hang_guard)
+
+
 # ---------------------------------------------------------------- teardown
 
 def start_hanging_fleet(tmp_path: Path, wait_until) -> tuple[subprocess.Popen, Path]:

@@ -23,6 +23,7 @@ import time
 from typing import Any, Sequence
 
 import yaml
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import get_parameter_value, parameter_value_to_python
 
@@ -48,7 +49,8 @@ def begin(executable: str) -> None:
 
 def announce_heard(nodes: Sequence[Node]) -> None:
     """Log once, from the first of ``nodes``, when a node of another process is on the
-    graph (a timer that cancels itself; the executor spinning ``nodes`` runs it)."""
+    graph (a wall-clock timer, also for nodes on sim time, that cancels itself; the
+    executor spinning ``nodes`` runs it)."""
     if not nodes:
         return
     first = nodes[0]
@@ -61,7 +63,7 @@ def announce_heard(nodes: Sequence[Node]) -> None:
             first.get_logger().info(f"heard on the graph {time.monotonic() - _began:.2f} s "
                                     f"after start: {len(others)} other node(s) seen")
 
-    timer = first.create_timer(LOOK_PERIOD, look)
+    timer = first.create_timer(LOOK_PERIOD, look, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 def robots_heard(node: Node) -> set[int]:

@@ -122,7 +122,7 @@ class FeederNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    startup.begin('task_feeder')
+    startup.begin("task_feeder")
     rclpy.init(args=args)
     spin([FeederNode()])
 

@@ -284,7 +284,7 @@ def path_length(path: list[tuple[float, float, float]]) -> float:
 
 
 def main(args: list[str] | None = None) -> None:
-    startup.begin('fleet_observer')
+    startup.begin("fleet_observer")
     rclpy.init(args=args)
     node = ObserverNode()
     try:

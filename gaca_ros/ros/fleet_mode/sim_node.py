@@ -238,8 +238,7 @@ class FleetSimNode(Node):
             if ready:
                 self.get_logger().warning(
                     f"{', '.join(topics.robot_node_name(r) for r in sorted(unheard))} never "
-                    f"heard within wait_timeout {self.params.wait_timeout} s (processes "
-                    f"{sorted({self._process_of.get(r, '?') for r in unheard})}); starting "
+                    f"heard within wait_timeout {self.params.wait_timeout} s; starting "
                     "without them")
         if ready:
             self.start = self.now
@@ -262,7 +261,7 @@ def _stamp(seconds: float) -> Time:
 
 
 def main(args: list[str] | None = None) -> None:
-    startup.begin('fleet_sim')
+    startup.begin("fleet_sim")
     rclpy.init(args=args)
     node = FleetSimNode()
     try:
