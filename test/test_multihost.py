@@ -43,16 +43,20 @@ pytestmark = pytest.mark.slow  # namespaces, links and fleets of processes
 PLACEMENT = {"coordinator": 0, "robot_0": 0, "robot_1": 1, "robot_2": 1, "robot_3": 2}
 #: The host whose cable the cut test pulls: robot 3's, alone on it.
 CUT_HOST = 2
+#: The robots' timing in the cut test. A round waits for a live neighbour as long as it
+#: waits for a silent one to be lost: under a CPU hog a robot process was seen to stall
+#: 1.4 s, and a 1 s round timeout made a world with every link up take a round without
+#: it (other iterations than the simulator's).
+CUT_TIMING = {"round_timeout": 3.0, "dropout_timeout": 3.0}
 #: The coordinator's wait for a world's results in the cut test: the survivors of a world
-#: without robot 3 need ``dropout_timeout`` and their rounds within it, also on a busy
-#: machine (5 s left that to chance under a CPU hog).
+#: without robot 3 need ``dropout_timeout`` and their rounds after it, also on a busy
+#: machine.
 CUT_WORLD_TIMEOUT = 8.0
 #: How long the cable stays out: longer than the world in progress at the cut and the next
 #: world may take together (each is bounded by ``world_timeout``), so that next world runs
 #: from start to end without robot 3; shorter than Fast DDS's participant lease (20 s), so
 #: robot 3 is not forgotten and rediscovered but heard again on the same match.
 CUT_SECONDS = 2 * CUT_WORLD_TIMEOUT + 1.0
-CUT_TIMING = {"round_timeout": 1.0, "dropout_timeout": 2.0}
 #: A closed job in the coordinator's log ("[3/8] lan-2 gaca: cost ...").
 JOB_LINE = re.compile(r"\]: \[\d+/\d+\] ")
 
