@@ -70,9 +70,24 @@ def dump_silent(proc: FleetProcess, keep: Path, tag: str) -> str:
     return "logged its start" if startup.START_MARK in text else "EMPTY LOG"
 
 
-def run_round(node, executor, specs, *, run_dir: Path, env: dict[str, str], timeout: float,
+def run_round(specs, *, run_dir: Path, env: dict[str, str], domain_id: int, timeout: float,
               keep: Path, index: int) -> tuple[list[float], list[str]]:
-    """One round: (start seconds of the robots heard, descriptions of the silent ones)."""
+    """One round: (start seconds of the robots heard, descriptions of the silent ones).
+
+    The observer is a node of its own per round, as a fleet's coordinator is: one
+    participant that had seen about 1,900 robot processes come and go (95 rounds) stopped
+    discovering new ones, and every robot of the later rounds looked silent to it.
+    """
+    import rclpy
+    from rclpy.node import Node
+
+    from gaca_ros.ros.robot_node import make_executor
+
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain_id)
+    node = Node("stress_startup_observer", context=context)
+    executor = make_executor(context=context)
+    executor.add_node(node)
     ids = [spec.parameters["robot_ids"][0] for spec in specs]
     processes: list[FleetProcess] = []
     heard_at: dict[int, float] = {}
@@ -100,6 +115,9 @@ def run_round(node, executor, specs, *, run_dir: Path, env: dict[str, str], time
     finally:
         stop_processes(processes)
         iso.close()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
     return list(heard_at.values()), silent
 
 
@@ -117,22 +135,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     keep = args.keep or Path(tempfile.mkdtemp(prefix="gaca-stress-"))
     keep.mkdir(parents=True, exist_ok=True)
     where = isolate_current_thread()  # this process and every robot: a private loopback
-    import rclpy  # after the namespace: DDS starts inside it
-    from rclpy.node import Node
-
-    from gaca_ros.ros.robot_node import make_executor
-
     starts: list[float] = []
     silent: list[str] = []
     began = time.monotonic()
     with DomainLease() as lease, tempfile.TemporaryDirectory(prefix="gaca-stress-") as tmp:
         env = dds_env(lease.domain_id)
         os.environ.update({k: v for k, v in env.items() if k.startswith(("ROS_", "RMW_"))})
-        context = rclpy.Context()
-        rclpy.init(context=context, domain_id=lease.domain_id)
-        node = Node("stress_startup_observer", context=context)
-        executor = make_executor(context=context)
-        executor.add_node(node)
         specs = [s for s in fleet_nodes(robots=args.robots) if s.is_robot]
         print(f"{args.rounds} round(s) of {args.robots} robot processes, isolation {where}, "
               f"domain {lease.domain_id}, {_load()}", flush=True)
@@ -140,8 +148,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             for index in range(1, args.rounds + 1):
                 run_dir = Path(tmp) / f"round{index}"
                 run_dir.mkdir()
-                times, quiet = run_round(node, executor, specs, run_dir=run_dir, env=env,
-                                         timeout=args.timeout, keep=keep, index=index)
+                times, quiet = run_round(specs, run_dir=run_dir, env=env,
+                                         domain_id=lease.domain_id, timeout=args.timeout,
+                                         keep=keep, index=index)
                 shutil.rmtree(run_dir, ignore_errors=True)
                 starts += times
                 silent += quiet
@@ -150,10 +159,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if index % 10 == 0 or index == args.rounds:
                     print(f"round {index}: {len(starts)} heard, {len(silent)} silent, "
                           f"slowest {max(starts, default=0.0):.2f} s, {_load()}", flush=True)
-        finally:
-            executor.shutdown()
-            node.destroy_node()
-            rclpy.try_shutdown(context=context)
+        except KeyboardInterrupt:  # Ctrl-C: the figures of the rounds run so far
+            print(f"interrupted after {len(starts) + len(silent)} starts", flush=True)
     ordered = sorted(starts)
     p95 = ordered[int(0.95 * (len(ordered) - 1))] if ordered else 0.0
     print(f"starts {len(starts) + len(silent)}, silent {len(silent)}, start s median "

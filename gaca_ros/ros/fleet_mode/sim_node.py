@@ -27,7 +27,7 @@ import signal
 import time
 from functools import partial
 from pathlib import Path as FsPath
-from typing import Any, Sequence
+from typing import Any, Iterable
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -64,7 +64,7 @@ def robot_groups(scenario: Scenario, per_process: int) -> list[list[int]]:
     return sorted(groups)
 
 
-def start_message(start: float, unheard: Sequence[int] = ()) -> str:
+def start_message(start: float, unheard: Iterable[int] = ()) -> str:
     """The sim's start (ROS time) and the initial robots it never heard (started without)."""
     return json.dumps({"kind": "sim_start", "time": start, "unheard": sorted(unheard)})
 
