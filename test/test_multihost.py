@@ -43,20 +43,17 @@ pytestmark = pytest.mark.slow  # namespaces, links and fleets of processes
 PLACEMENT = {"coordinator": 0, "robot_0": 0, "robot_1": 1, "robot_2": 1, "robot_3": 2}
 #: The host whose cable the cut test pulls: robot 3's, alone on it.
 CUT_HOST = 2
-#: The robots' timing in the cut test. A round waits for a live neighbour as long as it
-#: waits for a silent one to be lost: under a CPU hog a robot process was seen to stall
-#: 1.4 s, and a 1 s round timeout made a world with every link up take a round without
-#: it (other iterations than the simulator's).
-CUT_TIMING = {"round_timeout": 3.0, "dropout_timeout": 3.0}
-#: The coordinator's wait for a world's results in the cut test: the survivors of a world
-#: without robot 3 need ``dropout_timeout`` and their rounds after it, also on a busy
-#: machine.
-CUT_WORLD_TIMEOUT = 8.0
-#: How long the cable stays out: longer than the world in progress at the cut and the next
-#: world may take together (each is bounded by ``world_timeout``), so that next world runs
-#: from start to end without robot 3; shorter than Fast DDS's participant lease (20 s), so
+#: The robots' timing in the cut test: a round waits for a live neighbour as long as a
+#: silent one takes to be lost (a round timeout shorter than that only adds timeouts).
+CUT_TIMING = {"round_timeout": 2.0, "dropout_timeout": 2.0}
+#: The coordinator's wait for a world's results in the cut test: a bound for a hung world,
+#: not part of the cut's timing (a world without robot 3 takes its dropout and a few
+#: rounds: 2.6-4.4 s measured here under a CPU hog).
+CUT_WORLD_TIMEOUT = 10.0
+#: How long the cable stays out: room for the world in progress at the cut and one whole
+#: world without robot 3 after it; well inside Fast DDS's participant lease (20 s), so
 #: robot 3 is not forgotten and rediscovered but heard again on the same match.
-CUT_SECONDS = 2 * CUT_WORLD_TIMEOUT + 1.0
+CUT_SECONDS = 12.0
 #: A closed job in the coordinator's log ("[3/8] lan-2 gaca: cost ...").
 JOB_LINE = re.compile(r"\]: \[\d+/\d+\] ")
 
@@ -171,10 +168,12 @@ class LinkCut(threading.Thread):
         self.halt = threading.Event()
 
     def hit(self, worlds: Sequence[World]) -> list[World]:
-        """The worlds that may have run while a cable change happened: every one not done
-        before the cut began, up to the one in progress when the restore had taken."""
+        """The worlds that may have run while a cable change happened or DDS was still
+        repairing after it: every one not done before the cut began, up to the first that
+        started after the restore (in 2 of 3 failures of this test under a CPU hog, that
+        one's rounds timed out waiting for a robot across the restored link)."""
         assert self.at_cut is not None and self.at_restore is not None
-        return list(worlds[self.at_cut[0]:self.at_restore[1] + 1])
+        return list(worlds[self.at_cut[0]:self.at_restore[1] + 2])
 
     def without(self, worlds: Sequence[World]) -> list[World]:
         """The worlds that started after the cut had taken (the one in progress then had
@@ -235,7 +234,7 @@ def test_a_job_closing_while_the_cable_is_pulled_is_not_taken_as_run_without_it(
     cut.finish()
     worlds = lan_worlds(12)
     assert (cut.at_cut, cut.at_restore) == ((2, 3), (3, 4))
-    assert cut.hit(worlds) == worlds[2:5] and cut.without(worlds) == []
+    assert cut.hit(worlds) == worlds[2:6] and cut.without(worlds) == []
 
 
 @dataclass
@@ -324,10 +323,11 @@ def test_cutting_a_host_link_mid_run_neither_hangs_nor_hides_it(lan, tmp_path, h
     What the round protocol promises: the run ends (rounds time out, a silent neighbour is
     dropped, every job is bounded by ``world_timeout``) with the exit code its records
     call for; a world that ran with every link up is allocated exactly as the simulator
-    allocates it, also after the cable is back; the world that started after the cut ran
-    wholly without robot 3, so the survivors drop it and share its tasks, and the record
-    names it lost. The worlds in progress at the cut and at the restore may end either way
-    (that is timing), but one a record calls converged is conflict-free.
+    allocates it, also after the cable is back; a world that started after the cut and
+    ended before the restore ran wholly without robot 3, so the survivors drop it and share
+    its tasks, and the record names it lost. The worlds in progress at the cut and at the
+    restore, and the first one after the restore (DDS is still repairing the link), may end
+    either way (that is timing), but one a record calls converged is conflict-free.
     """
     worlds = lan_worlds(12)
     cut = LinkCut(lan, lan.hosts[CUT_HOST], tmp_path / "coordinator.log", after_jobs=2,
