@@ -5,8 +5,8 @@ Each round starts ``--robots`` robot processes at once (one robot each, as a fle
 does) in a private network namespace with a domain of its own, waits until every robot's
 node has its state publisher and subscription on the graph, and stops them all. A robot
 not heard within ``--timeout`` seconds is *silent*: its process gets SIGUSR1 (every node
-dumps its threads' stacks to its log, see ``gaca_ros.ros.startup``), ``py-spy dump`` when
-installed, and its log is kept under ``--keep``. Prints how many robots were ever silent,
+dumps its threads' stacks to its log, ``gaca_ros.ros.nodes.startup``), ``py-spy dump``
+when installed, and its log is kept under ``--keep``. Prints how many robots were ever silent,
 whether each had logged its start line, and the start times (spawn -> heard):
 
     .venv/bin/python scripts/stress_startup.py --rounds 200        # 4,000 starts
@@ -28,11 +28,12 @@ import time
 from pathlib import Path
 from typing import Sequence
 
-from gaca_ros.ros import startup, topics
-from gaca_ros.ros.domain import DomainLease
-from gaca_ros.ros.fleet_spec import fleet_nodes
-from gaca_ros.ros.netns import dds_env, isolate_current_thread, isolation
-from gaca_ros.ros.supervise import FleetProcess, start_node, stop_processes
+from gaca_ros.ros.nodes import startup
+from gaca_ros.ros.protocol import topics
+from gaca_ros.ros.runner.domain import DomainLease
+from gaca_ros.ros.runner.spec import fleet_nodes
+from gaca_ros.ros.runner.netns import dds_env, isolate_current_thread, isolation
+from gaca_ros.ros.runner.supervise import FleetProcess, start_node, stop_processes
 
 #: Seconds between two looks at the graph while robots start.
 LOOK_PERIOD = 0.05
@@ -81,7 +82,7 @@ def run_round(specs, *, run_dir: Path, env: dict[str, str], domain_id: int, time
     import rclpy
     from rclpy.node import Node
 
-    from gaca_ros.ros.robot_node import make_executor
+    from gaca_ros.ros.runtime import make_executor
 
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=domain_id)

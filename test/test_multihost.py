@@ -1,6 +1,6 @@
 """Robots on separate hosts: network namespaces joined by veth links, real IP between them.
 
-Each test builds a :class:`~gaca_ros.ros.netns.Lan` of its own: three host namespaces on a
+Each test builds a :class:`~gaca_ros.ros.runner.netns.Lan` of its own: three host namespaces on a
 bridge in a switch namespace, addresses on 10.77.0.0/24 and no other route, so DDS crosses
 real links and can reach nothing outside. The fleet runs on UDPv4 only (shared memory would
 carry the data past the links) with discovery over the subnet: the coordinator and robot 0
@@ -30,12 +30,13 @@ from gaca_ros.core.generate import random_world
 from gaca_ros.core.metrics import allocation_problems
 from gaca_ros.core.simulator import simulate
 from gaca_ros.core.world import World, dump_worlds
-from gaca_ros.records import Record, read_records
-from gaca_ros.ros.domain import DomainLease
-from gaca_ros.ros.fleet_spec import fleet_nodes
-from gaca_ros.ros.netns import MULTICAST_ROUTE
-from gaca_ros.ros.supervise import FleetProcess, stop_processes
-from gaca_ros.ros.netns import SUBNET, Host, Isolation, Lan, LanUnavailable, lan_env, start_fleet
+from gaca_ros.lab.records import Record, read_records
+from gaca_ros.ros.runner.domain import DomainLease
+from gaca_ros.ros.runner.spec import fleet_nodes
+from gaca_ros.ros.runner.netns import MULTICAST_ROUTE
+from gaca_ros.ros.runner.supervise import FleetProcess, stop_processes
+from gaca_ros.ros.runner.netns import (SUBNET, Host, Isolation, Lan, LanUnavailable, lan_env,
+                                       start_fleet)
 
 pytestmark = pytest.mark.slow  # namespaces, links and fleets of processes
 
@@ -46,14 +47,16 @@ CUT_HOST = 2
 #: The robots' timing in the cut test: a round waits for a live neighbour as long as a
 #: silent one takes to be lost (a round timeout shorter than that only adds timeouts).
 CUT_TIMING = {"round_timeout": 2.0, "dropout_timeout": 2.0}
-#: The coordinator's wait for a world's results in the cut test: a bound for a hung world,
-#: not part of the cut's timing (a world without robot 3 takes its dropout and a few
-#: rounds: 2.6-4.4 s measured here under a CPU hog).
-CUT_WORLD_TIMEOUT = 10.0
-#: How long the cable stays out: room for the world in progress at the cut and one whole
-#: world without robot 3 after it; well inside Fast DDS's participant lease (20 s), so
-#: robot 3 is not forgotten and rediscovered but heard again on the same match.
-CUT_SECONDS = 12.0
+#: The coordinator's wait for a world's results in the cut test. The world in progress at
+#: the cut can take all of it (the survivors were done, robot 3's result never comes); one
+#: without robot 3 takes its dropout and a few rounds (2.6-4.4 s measured under a CPU hog).
+CUT_WORLD_TIMEOUT = 6.0
+#: How long the cable stays out: longer than the world in progress at the cut and the next
+#: world may take together (each is bounded by ``world_timeout``), so that next world runs
+#: from start to end without robot 3; well inside Fast DDS's participant lease (20 s), so
+#: robot 3 is not forgotten and rediscovered but heard again on the same match (a 17 s cut
+#: was not).
+CUT_SECONDS = 2 * CUT_WORLD_TIMEOUT + 1.0
 #: A closed job in the coordinator's log ("[3/8] lan-2 gaca: cost ...").
 JOB_LINE = re.compile(r"\]: \[\d+/\d+\] ")
 
