@@ -35,6 +35,7 @@ from gaca_ros.ros.nodes.oracle import OracleNode  # noqa: E402
 from gaca_ros.ros.nodes import robot as robot_node  # noqa: E402
 from gaca_ros.ros import runtime  # noqa: E402
 from gaca_ros.ros.nodes.fault_robot import FaultRobotNode  # noqa: E402
+from gaca_ros.ros.nodes.fleet_robot import requested_mode  # noqa: E402
 from gaca_ros.ros.nodes.robot import RobotNode, make_robots  # noqa: E402
 from gaca_ros.wire.trust import (COORDINATOR_IDENTITY, KEYSTORE_ENV, Keystore, Trust,  # noqa: E402
                                  create_keystore)
@@ -263,6 +264,65 @@ def test_robot_ids_run_several_robots_in_one_process(executor, ros_context):
     assert [(n.get_name(), n.robot_id) for n in single] == [("robot_4", 4)]
 
 
+def test_a_robot_process_builds_no_node_but_its_robots(executor, ros_context, monkeypatch,
+                                                       tmp_path):
+    """Issue 24: a probe node created and destroyed before the robots (to read their ids)
+    left robots unheard at start-up. The ids now come from the process's arguments."""
+    built = []
+    real_init = rclpy.node.Node.__init__
+
+    def recording(self, node_name, *args, **kwargs):
+        built.append(node_name)
+        real_init(self, node_name, *args, **kwargs)
+
+    monkeypatch.setattr(rclpy.node.Node, "__init__", recording)
+    params_file = tmp_path / "robots.params.yaml"
+    params_file.write_text(yaml.safe_dump({"/**": {"ros__parameters": {"robot_ids": [3, 6]}},
+                                           "/robot_6": {"ros__parameters": {"robot_ids": [9]}}}))
+    argv = ["robot", "--ros-args", "-p", "robot_ids:=[1]", "--params-file", str(params_file)]
+    add(executor, *make_robots(args=argv, context=ros_context))
+    add(executor, *make_robots(args=["robot", "--ros-args", "-p", "robot_id:=8"],
+                               context=ros_context))
+    assert built == ["robot_3", "robot_6", "robot_8"]
+    assert requested_mode(["robot", "--ros-args", "-p", "mode:=fleet", "-p",
+                           "robot_ids:=[4, 5]"]) == ("fleet", [4, 5])
+    with pytest.raises(ValueError, match="robot_ids must be a list of integers"):
+        make_robots(args=["robot", "--ros-args", "-p", "robot_ids:=[a]"], context=ros_context)
+    assert built == ["robot_3", "robot_6", "robot_8"]
+
+
+def test_a_finished_robot_answers_a_laggard_with_its_final_state(executor, spin_until,
+                                                                 wait_until, ros_context):
+    """Issue 24 (``test_injected_loss_is_recovered_by_resends`` failing under load): a
+    robot that missed the deciding round's states and every final state resends its own,
+    and a robot that has stopped must answer with its final state (``RoundSync`` does);
+    the node used to drop states of a finished world unread, so the laggard waited for
+    round timeouts and reported other iterations than the simulator."""
+    world = random_world(2, 4, seed=3)
+    add(executor, *(RobotNode(i, context=ros_context) for i in range(2)))
+    listener = Listener(executor, ros_context, [(topics.STATE, String, qos.state(2)),
+                                                (topics.RESULT, String, qos.result())])
+    listener.publisher(topics.WORLD, qos.world()).publish(String(data=codec.encode_world(
+        WorldMessage("lag:1", world, "gaca"))))
+    spin_until(lambda: len(listener.got[topics.RESULT]) == 2, "both robots' results")
+
+    def states():
+        return [(m.data, codec.decode_state(m.data, world_id="lag:1", algorithm="gaca",
+                                            n_agents=2, n_tasks=4))
+                for m in listener.got[topics.STATE]]
+
+    lagging = next(text for text, s in reversed(states()) if s.sender == 1 and not s.final)
+    finals = sum(s.final for _, s in states() if s.sender == 0)
+    laggard = listener.publisher(topics.STATE, qos.state(2))
+
+    def resend() -> None:  # as the laggard does while stuck (answers are rate-limited)
+        laggard.publish(String(data=lagging))
+        executor.spin_once(timeout_sec=0.05)
+
+    wait_until(lambda: sum(s.final for _, s in states() if s.sender == 0) > finals,
+               step=resend, what="robot 0 to answer the laggard with its final state")
+
+
 def test_robot_outside_the_world_stays_idle(executor, spin_until, ros_context):
     """The robot must be seen to receive the world and decide to stay idle (its log line on
     ``/rosout``), so the test cannot pass because the world never arrived."""
@@ -335,6 +395,27 @@ def test_coordinator_records_missing_robots_as_a_failed_world(executor, spin_unt
     assert coordinator.exit_code == 1
     record, = read_records(tmp_path / "r.jsonl")
     assert not record.converged and "no result from robot(s) [0, 1]" in record.reason
+
+
+def test_coordinator_names_a_robot_whose_node_is_listed_but_never_heard(
+        executor, spin_until, ros_context, tmp_path):
+    """Issue 24: a robot process that starts and is never heard (seen: its node listed,
+    its state endpoints never) is named when the start timeout passes; the coordinator
+    used to count it by its node name and warn that it started "without " nobody."""
+    (tmp_path / "w.json").write_text(dump_worlds([random_world(2, 3, seed=0, name="half")]))
+    listener = Listener(executor, ros_context, [("/rosout", Log, qos.result())])
+    add(executor, RobotNode(0, context=ros_context), rclpy.create_node(
+        topics.robot_node_name(1), context=ros_context))  # listed, no state endpoints
+    add(executor, CoordinatorNode(context=ros_context, parameter_overrides=overrides(
+        worlds_file=str(tmp_path / "w.json"), out=str(tmp_path / "r.jsonl"),
+        algorithms="cbba", use_oracle=False, startup_timeout=1.0, world_timeout=0.5)))
+
+    def warnings() -> list[str]:
+        return [m.msg for m in listener.got["/rosout"]
+                if m.name == topics.COORDINATOR_NODE and "starting without" in m.msg]
+
+    spin_until(warnings, "the coordinator's start-timeout warning")
+    assert "1 of 2 robot node(s) (not heard: robot_1)" in warnings()[0]
 
 
 @pytest.mark.parametrize("node_class, table, configs", [

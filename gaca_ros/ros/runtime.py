@@ -15,6 +15,8 @@ import rclpy
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
+from gaca_ros.ros.nodes import startup
+
 
 def make_executor(**kwargs) -> Executor:
     """The events executor (see the module docstring), else the single-threaded one."""
@@ -32,6 +34,7 @@ def spin_until_shutdown(nodes: Sequence[Node]) -> None:
         executor = make_executor()
         for node in nodes:
             executor.add_node(node)
+        startup.announce_heard(nodes)
         # spin_once in a loop: the events executor's spin() dispatches nothing in rclpy 7.1.6
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.5)

@@ -34,13 +34,14 @@ from visualization_msgs.msg import MarkerArray
 
 from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.online.scenario import load_scenario
+from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.wire import fleet as wire
 from gaca_ros.ros.protocol.fleet_params import OBSERVER
 from gaca_ros.ros.nodes.fleet_robot import goal_task_id
 from gaca_ros.ros.runtime import spin_until_shutdown as spin
-from gaca_ros.ros.nodes.fleet_sim import parse_start
+from gaca_ros.ros.nodes.fleet_sim import parse_start, parse_unheard
 from gaca_ros.ros.runner.memory import configure_process
 from gaca_ros.wire.trust import Trust, TrustError
 
@@ -131,6 +132,7 @@ class ObserverNode(Node):
         self.robots = [r for r, _ in self.scenario.robots] + [j.robot for j in self.scenario.joins]
         self.log = EventLog()
         self.start: float | None = None
+        self.unheard: list[int] = []  # initial robots the sim started without
         self.paths: dict[int, list[tuple[float, float, float]]] = {}
         self.state_messages = 0
         self.state_bytes = 0
@@ -183,6 +185,11 @@ class ObserverNode(Node):
         start = parse_start(msg.data)
         if start is not None and self.start is None:
             self.start = start
+            self.unheard = parse_unheard(msg.data)
+            if self.unheard:  # this log is what ``gaca fleet`` shows as it runs
+                self.get_logger().warning(
+                    f"the scenario starts without robot(s) {self.unheard}: started but "
+                    "never heard on the state topic (see the fleet_sim log)")
 
     def _on_tasks(self, msg: String) -> None:
         try:
@@ -270,7 +277,7 @@ class ObserverNode(Node):
                "paths": {str(r): p for r, p in sorted(self.paths.items())},
                "distance": {str(r): path_length(p) for r, p in sorted(self.paths.items())},
                "messages": self.state_messages, "bytes": self.state_bytes,
-               "statuses": self.statuses, "exit": code}
+               "statuses": self.statuses, "unheard": self.unheard, "exit": code}
         FsPath(self.params.events_path).write_text(json.dumps(out), encoding="utf-8")
         if self.bag is not None:
             self.bag.close()
@@ -283,6 +290,7 @@ def path_length(path: list[tuple[float, float, float]]) -> float:
 
 
 def main(args: list[str] | None = None) -> None:
+    startup.begin("fleet_observer")
     configure_process()  # before the participant exists
     rclpy.init(args=args)
     node = ObserverNode()

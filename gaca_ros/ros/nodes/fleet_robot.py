@@ -32,6 +32,7 @@ from visualization_msgs.msg import MarkerArray
 from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.online.robot import OnlineRobot, OnlineSettings, RobotState
 from gaca_ros.core.online.scenario import Task
+from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.wire import fleet as wire
@@ -349,25 +350,13 @@ class FleetRobotNode(Node):
                                   throttle_duration_sec=LOG_THROTTLE)
 
 
-def requested_mode(**node_kwargs: Any) -> tuple[str, list[int]]:
-    """The ``mode`` and ``robot_ids`` parameters of this process, read by a probe node that
-    owns no DDS endpoint (so ``robot`` can pick its kind of node before making any).
-
-    Not even a ``/clock`` reader: with ``use_sim_time`` the probe would subscribe to it,
-    and a reader destroyed and created again in the same participant can stay deaf (seen
-    here: a robot that never heard its clock or its pose in a run of 13 processes)."""
-    overrides = [*node_kwargs.pop("parameter_overrides", ()),
-                 Parameter("start_type_description_service", value=False),
-                 Parameter("use_sim_time", value=False)]
-    probe = Node("robot_mode_probe", **node_kwargs, parameter_overrides=overrides,
-                 start_parameter_services=False, enable_rosout=False,
-                 automatically_declare_parameters_from_overrides=True)
-    try:
-        mode = probe.get_parameter_or("mode", Parameter("mode", value="")).value
-        ids = probe.get_parameter_or("robot_ids", Parameter("robot_ids", value=[])).value
-        return str(mode), [int(i) for i in ids]
-    finally:
-        probe.destroy_node()
+def requested_mode(args: Sequence[str] | None = None) -> tuple[str, list[int]]:
+    """The ``mode`` and ``robot_ids`` parameters of this process (``args`` as ``rclpy.init``
+    got them), read without a node, so ``robot`` can pick its kind of node before making
+    any (see :func:`gaca_ros.ros.nodes.robot.requested_parameter` for why no probe node).
+    """
+    given = startup.process_parameters(args)
+    return str(given.get("mode", "")), [int(i) for i in given.get("robot_ids", [])]
 
 
 def make_fleet_robots(ids: Sequence[int], **node_kwargs: Any) -> list[FleetRobotNode]:
@@ -381,11 +370,12 @@ def make_fleet_robots(ids: Sequence[int], **node_kwargs: Any) -> list[FleetRobot
 
 def main(args: list[str] | None = None, robot_ids: Sequence[int] | None = None) -> None:
     """Entry point of ``fleet_robot``; the old ``robot`` with ``mode:=fleet`` lands here after
-    ``rclpy.init``, with the ids its probe read."""
+    ``rclpy.init``, with the ids it read."""
     if not rclpy.ok():
+        startup.begin("fleet_robot")
         configure_process()  # before the participant exists
         rclpy.init(args=args)
-    spin_until_shutdown(make_fleet_robots(requested_mode()[1] if robot_ids is None
+    spin_until_shutdown(make_fleet_robots(requested_mode(args)[1] if robot_ids is None
                                           else robot_ids))
 
 

@@ -17,7 +17,7 @@ import signal
 import time
 from functools import partial
 from pathlib import Path as FsPath
-from typing import Any
+from typing import Any, Iterable
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -32,6 +32,7 @@ from std_msgs.msg import String
 
 from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.online.scenario import Scenario, load_scenario
+from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.ros.protocol.fleet_params import FLEET_SIM
@@ -57,8 +58,17 @@ def robot_groups(scenario: Scenario, per_process: int) -> list[list[int]]:
     return sorted(groups)
 
 
-def start_message(start: float) -> str:
-    return json.dumps({"kind": "sim_start", "time": start})
+def start_message(start: float, unheard: Iterable[int] = ()) -> str:
+    """The sim's start (ROS time) and the initial robots it never heard (started without)."""
+    return json.dumps({"kind": "sim_start", "time": start, "unheard": sorted(unheard)})
+
+
+def parse_unheard(text: str) -> list[int]:
+    """The robots a ``/fleet/sim/start`` message says the sim never heard (else none)."""
+    try:
+        return [int(r) for r in json.loads(text).get("unheard", [])]
+    except (ValueError, TypeError, AttributeError):
+        return []
 
 
 def parse_start(text: str) -> float | None:
@@ -211,19 +221,22 @@ class FleetSimNode(Node):
         if self.start is not None:
             return
         initial = {r for r, _ in self.scenario.robots}
+        unheard = initial - set(self._wall_heard)
         wall = time.monotonic()
-        if initial <= set(self._wall_heard):
+        if not unheard:
             if self._all_heard_at is None:
                 self._all_heard_at = wall
             ready = wall - self._all_heard_at >= self.params.start_margin
         else:
             ready = wall - self._created > self.params.wait_timeout
             if ready:
-                self.get_logger().warning(f"robots {sorted(initial - set(self._wall_heard))} "
-                                          "never heard; starting without them")
+                self.get_logger().warning(
+                    f"{', '.join(topics.robot_node_name(r) for r in sorted(unheard))} never "
+                    f"heard within wait_timeout {self.params.wait_timeout} s; starting "
+                    "without them")
         if ready:
             self.start = self.now
-            self._start_pub.publish(String(data=start_message(self.start)))
+            self._start_pub.publish(String(data=start_message(self.start, unheard)))
             self.get_logger().info(f"scenario {self.scenario.name!r} starts at ROS time "
                                    f"{self.start:.3f}")
 
@@ -242,6 +255,7 @@ def _stamp(seconds: float) -> Time:
 
 
 def main(args: list[str] | None = None) -> None:
+    startup.begin("fleet_sim")
     configure_process()  # before the participant exists
     rclpy.init(args=args)
     node = FleetSimNode()

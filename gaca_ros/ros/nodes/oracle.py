@@ -34,6 +34,7 @@ from std_msgs.msg import String
 from gaca_ros.wire import codec
 from gaca_ros.wire.codec import CodecError, OracleMessage, WorldMessage
 from gaca_ros.core.world import World
+from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.ros.protocol.rejects import log_rejected
@@ -169,10 +170,12 @@ class OracleNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
+    startup.begin("oracle")
     configure_process()  # before the participant exists
     rclpy.init(args=args)
     node = OracleNode()
     try:
+        startup.announce_heard([node])
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

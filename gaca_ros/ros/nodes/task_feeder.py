@@ -25,6 +25,7 @@ from rclpy.node import Node
 from std_msgs.msg import String
 
 from gaca_ros.core.online.scenario import Scenario, Task, load_scenario
+from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.wire import fleet as wire
@@ -113,6 +114,7 @@ class FeederNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
+    startup.begin("task_feeder")
     configure_process()  # before the participant exists
     rclpy.init(args=args)
     spin([FeederNode()])
