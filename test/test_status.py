@@ -18,3 +18,37 @@ def test_a_status_lists_its_values_in_order_and_only_the_reasons_that_dropped_so
 def test_an_idle_status_says_so():
     status = NodeStatus("robot_0", 0)
     assert status.message == "idle" and ("world", "") in status.values()
+
+
+def test_drop_counts_can_be_read_while_another_thread_counts_new_reasons():
+    """Before: ``/diagnostics`` read the synchroniser's counter with a Python-level loop
+    while the allocation worker added reasons to it, and the status timer died with
+    "dictionary changed size during iteration" (seen in the fuzz flood test)."""
+    import threading
+    from collections import Counter
+    from types import SimpleNamespace
+
+    from gaca_ros.ros.nodes.robot import WorldRun
+
+    run = WorldRun(world=None, started=0.0)  # type: ignore[arg-type]
+    run.dropped["bad_json"] = 1
+    counter: Counter[str] = Counter()
+    run.sync = SimpleNamespace(counters=SimpleNamespace(dropped=counter))  # type: ignore
+    stop = threading.Event()
+
+    def count() -> None:
+        k = 0
+        while not stop.is_set():
+            counter[f"reason-{k % 50_000}"] += 1
+            k += 1
+
+    worker = threading.Thread(target=count)
+    worker.start()
+    try:
+        for _ in range(100):
+            counts = run.drop_counts()
+            assert counts["bad_json"] == 1
+    finally:
+        stop.set()
+        worker.join()
+    assert run.drop_counts()["bad_json"] == 1 and len(run.drop_counts()) > 1

@@ -123,10 +123,14 @@ class WorldRun:
     route: tuple[int, ...] | None = None  # once reported
 
     def drop_counts(self) -> dict[str, int]:
-        """Messages dropped in this world, per reason (node and synchroniser)."""
-        out = Counter(dict(self.dropped))  # one C-level copy: the executor thread counts
+        """Messages dropped in this world, per reason (node and synchroniser).
+
+        Other threads count into both counters while this reads them: each is copied by one
+        C-level ``dict()`` (atomic under the GIL) before any Python-level iteration, which a
+        new reason arriving mid-loop would break ("dictionary changed size")."""
+        out = Counter(dict(self.dropped))
         if self.sync is not None:
-            out.update(self.sync.counters.dropped)
+            out.update(dict(self.sync.counters.dropped))
         return dict(out)
 
 
