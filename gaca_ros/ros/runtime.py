@@ -1,4 +1,5 @@
-"""What every node process shares: the executor it spins on and spinning until shutdown.
+"""What every node process shares: how it starts, the executor it spins on and spinning until
+shutdown.
 
 Nodes spin on rclpy's events executor where available: every robot takes every other
 robot's state each round, and measured here it costs a sixth of the CPU per message of
@@ -16,6 +17,16 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 
 from gaca_ros.ros.nodes import startup
+from gaca_ros.ros.runner.memory import configure_process
+
+
+def start_process(name: str, args: list[str] | None = None) -> None:
+    """Start a node process: its start-up line first (before any DDS work, so a process
+    that never speaks still left a trace), then the memory settings (before the participant
+    exists), then ``rclpy.init``."""
+    startup.begin(name)
+    configure_process()
+    rclpy.init(args=args)
 
 
 def make_executor(**kwargs) -> Executor:

@@ -46,7 +46,7 @@ from gaca_ros.ros.protocol.rejects import log_rejected
 from gaca_ros.service import ORACLE_LABEL, RunSettings
 from gaca_ros.wire.trust import COORDINATOR_IDENTITY, UNAUTHENTICATED, Trust, TrustError
 from gaca_ros.ros.protocol.rejects import warn_if_insecure
-from gaca_ros.ros.runner.memory import configure_process
+from gaca_ros.ros.runtime import start_process
 
 __all__ = ["CoordinatorNode", "Job", "fleet_roles", "job_run", "main"]  # Job, job_run: tests
 
@@ -434,9 +434,7 @@ def _superseded(result: ResultMessage) -> bool:
 
 
 def main(args: list[str] | None = None) -> int:
-    startup.begin("coordinator")
-    configure_process()  # before the participant exists
-    rclpy.init(args=args)
+    start_process("coordinator", args)
     try:
         node = CoordinatorNode()
     except (ValueError, OSError) as exc:  # bad world file, labels or output: usage error

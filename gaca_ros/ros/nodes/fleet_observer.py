@@ -34,15 +34,14 @@ from visualization_msgs.msg import MarkerArray
 
 from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.online.scenario import load_scenario
-from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.wire import fleet as wire
 from gaca_ros.ros.protocol.fleet_params import OBSERVER
 from gaca_ros.ros.nodes.fleet_robot import goal_task_id
 from gaca_ros.ros.runtime import spin_until_shutdown as spin
+from gaca_ros.ros.runtime import start_process
 from gaca_ros.ros.nodes.fleet_sim import parse_start, parse_unheard
-from gaca_ros.ros.runner.memory import configure_process
 from gaca_ros.wire.trust import Trust, TrustError
 
 #: Exit code when the deadline passed before every task was done.
@@ -290,9 +289,7 @@ def path_length(path: list[tuple[float, float, float]]) -> float:
 
 
 def main(args: list[str] | None = None) -> None:
-    startup.begin("fleet_observer")
-    configure_process()  # before the participant exists
-    rclpy.init(args=args)
+    start_process("fleet_observer", args)
     node = ObserverNode()
     try:
         spin([node])

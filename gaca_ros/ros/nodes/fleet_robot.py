@@ -41,9 +41,8 @@ from gaca_ros.ros.protocol.gate import RoundGate
 from gaca_ros.ros.nodes.poses import pose_reader, pose_stamped, route_markers, route_path
 from gaca_ros.ros.nodes.diagnostics import publish_status
 from gaca_ros.ros.protocol.status import NodeStatus
-from gaca_ros.ros.runtime import spin_until_shutdown
+from gaca_ros.ros.runtime import spin_until_shutdown, start_process
 from gaca_ros.ros.protocol.rejects import warn_if_insecure
-from gaca_ros.ros.runner.memory import configure_process
 from gaca_ros.wire.trust import Trust, TrustError, robot_identity
 
 #: Fleet size the state topic's history is sized for (``qos.state``: four states per
@@ -372,9 +371,7 @@ def main(args: list[str] | None = None, robot_ids: Sequence[int] | None = None) 
     """Entry point of ``fleet_robot``; the old ``robot`` with ``mode:=fleet`` lands here after
     ``rclpy.init``, with the ids it read."""
     if not rclpy.ok():
-        startup.begin("fleet_robot")
-        configure_process()  # before the participant exists
-        rclpy.init(args=args)
+        start_process("fleet_robot", args)
     spin_until_shutdown(make_fleet_robots(requested_mode(args)[1] if robot_ids is None
                                           else robot_ids))
 

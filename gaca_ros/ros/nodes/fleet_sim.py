@@ -19,7 +19,6 @@ from functools import partial
 from pathlib import Path as FsPath
 from typing import Any, Iterable
 
-import rclpy
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
@@ -32,7 +31,6 @@ from std_msgs.msg import String
 
 from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.online.scenario import Scenario, load_scenario
-from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.ros.protocol.fleet_params import FLEET_SIM
@@ -40,8 +38,8 @@ from gaca_ros.ros.protocol.motion import Body
 from gaca_ros.ros.nodes.poses import pose_stamped
 from gaca_ros.ros.nodes.fleet_robot import STATE_FLEET
 from gaca_ros.ros.runtime import spin_until_shutdown as spin
+from gaca_ros.ros.runtime import start_process
 from gaca_ros.wire.fleet import decode_state
-from gaca_ros.ros.runner.memory import configure_process
 from gaca_ros.wire.trust import body_of
 
 
@@ -255,9 +253,7 @@ def _stamp(seconds: float) -> Time:
 
 
 def main(args: list[str] | None = None) -> None:
-    startup.begin("fleet_sim")
-    configure_process()  # before the participant exists
-    rclpy.init(args=args)
+    start_process("fleet_sim", args)
     node = FleetSimNode()
     try:
         spin([node])

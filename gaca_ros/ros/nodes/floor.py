@@ -28,8 +28,7 @@ from std_msgs.msg import String
 
 from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.nodes import qos
-from gaca_ros.ros.runtime import make_executor
-from gaca_ros.ros.runner.memory import configure_process
+from gaca_ros.ros.runtime import make_executor, start_process
 
 #: Topic of the floor's messages, apart from the robots' states.
 FLOOR_TOPIC = "gaca/floor"
@@ -132,9 +131,7 @@ PARAMETERS = {"robot_ids": [0], "fleet_size": 20, "rounds": 50, "payload_bytes":
 
 def main(args: list[str] | None = None) -> None:
     """Run this process's floor robots, write the figures, exit."""
-    startup.begin("floor")
-    configure_process()  # before the participant exists
-    rclpy.init(args=args)
+    start_process("floor", args)
     nodes: list[FloorRobot] = []
     try:
         # read without a probe node (see nodes.robot.requested_parameter)

@@ -39,7 +39,7 @@ from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.ros.protocol.rejects import log_rejected
 from gaca_ros.wire.trust import ORACLE_IDENTITY, UNAUTHENTICATED, Trust, TrustError
-from gaca_ros.ros.runner.memory import configure_process
+from gaca_ros.ros.runtime import start_process
 
 #: World ids remembered as answered or queued, so a re-delivered request is not answered twice.
 REQUEST_MEMORY = 1024
@@ -170,9 +170,7 @@ class OracleNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    startup.begin("oracle")
-    configure_process()  # before the participant exists
-    rclpy.init(args=args)
+    start_process("oracle", args)
     node = OracleNode()
     try:
         startup.announce_heard([node])

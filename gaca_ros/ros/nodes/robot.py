@@ -44,11 +44,10 @@ from gaca_ros.ros.protocol.rejects import log_rejected
 from gaca_ros.ros.protocol.rounds import Outcome, RoundSync, RoundTiming, start_world
 from gaca_ros.ros.nodes.diagnostics import publish_status
 from gaca_ros.ros.protocol.status import NodeStatus
-from gaca_ros.ros.runtime import spin_until_shutdown
+from gaca_ros.ros.runtime import spin_until_shutdown, start_process
 from gaca_ros.service import ORACLE_LABEL
 from gaca_ros.wire.trust import Trust, TrustError, robot_identity
 from gaca_ros.ros.protocol.rejects import FloodMeter, warn_if_insecure
-from gaca_ros.ros.runner.memory import configure_process
 
 #: World ids remembered as done, so a re-delivered world is not run twice.
 DONE_MEMORY = 256
@@ -556,9 +555,7 @@ def requested_parameter(name: str, args: Sequence[str] | None, **node_kwargs):
 
 def main(args: list[str] | None = None, node_class: type[RobotNode] = RobotNode) -> None:
     """Spin this process's robots until Ctrl-C or shutdown, then destroy them."""
-    startup.begin(node_class.__name__)
-    configure_process()  # before the participant exists
-    rclpy.init(args=args)
+    start_process(node_class.__name__, args)
     from gaca_ros.ros.nodes import fleet_robot
 
     mode, ids = fleet_robot.requested_mode(args)

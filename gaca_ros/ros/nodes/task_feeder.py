@@ -20,20 +20,18 @@ import json
 from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
-import rclpy
 from rclpy.node import Node
 from std_msgs.msg import String
 
 from gaca_ros.core.online.scenario import Scenario, Task, load_scenario
-from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.wire import fleet as wire
 from gaca_ros.ros.protocol.fleet_params import FEEDER, parse_cancels
 from gaca_ros.ros.runtime import spin_until_shutdown as spin
+from gaca_ros.ros.runtime import start_process
 from gaca_ros.ros.nodes.fleet_sim import parse_start
 from gaca_ros.ros.protocol.rejects import warn_if_insecure
-from gaca_ros.ros.runner.memory import configure_process
 from gaca_ros.wire.trust import Trust, task_source_identity
 
 
@@ -114,9 +112,7 @@ class FeederNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    startup.begin("task_feeder")
-    configure_process()  # before the participant exists
-    rclpy.init(args=args)
+    start_process("task_feeder", args)
     spin([FeederNode()])
 
 
