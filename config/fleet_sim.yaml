@@ -9,5 +9,5 @@
     run_dir: ''
     robot_parameters: '{}'
     robots_per_process: 1
-    start_margin: 1.2
+    start_margin: 0.2
     wait_timeout: 120.0

@@ -38,6 +38,18 @@ def test_the_sim_start_names_the_robots_it_started_without():
     assert parse_unheard(start_message(1.0)) == [] and parse_unheard("not json") == []
 
 
+def test_the_sim_waits_until_every_robot_hears_every_other_one():
+    """Before: the sim started once it had heard every robot (and a fixed margin), but a
+    robot that had not yet heard robot 3 proposed an epoch without it, and the first
+    epochs ran on a partial roster (seen in CI: two epochs, routes differing locally)."""
+    from gaca_ros.ros.protocol.status import deaf_robots
+
+    hears = {0: frozenset({0, 1, 2, 3}), 1: frozenset({0, 1, 2, 3}), 2: frozenset({0, 1, 2})}
+    assert deaf_robots([0, 1, 2, 3], hears) == {2: [3], 3: [0, 1, 2, 3]}
+    hears = {**hears, 2: frozenset({0, 1, 2, 3}), 3: frozenset({0, 1, 2, 3, 9})}
+    assert deaf_robots([0, 1, 2, 3], hears) == {}
+
+
 def test_fleet_robot_declares_its_table(ros_context):
     from rclpy.parameter import Parameter
 

@@ -254,6 +254,41 @@ def test_a_robot_publishes_its_public_status_on_diagnostics(executor, spin_until
     assert ("world", "status:1") in robot.status().values() and sent.message == status.message
 
 
+def test_every_node_publishes_its_public_status_on_diagnostics(executor, spin_until,
+                                                               ros_context, tmp_path):
+    """Issue 18: not only robots; the coordinator, the oracle and fleet mode's sim, feeder
+    and observer say what they are doing where operators look (``/diagnostics``)."""
+    from gaca_ros.ros.nodes.fleet_observer import ObserverNode
+    from gaca_ros.ros.nodes.fleet_sim import FleetSimNode
+    from gaca_ros.ros.nodes.task_feeder import FeederNode
+
+    (tmp_path / "worlds.json").write_text(dump_worlds([random_world(2, 3, seed=1)]))
+    scenario = tmp_path / "scenario.json"
+    scenario.write_text(json.dumps({"name": "quiet", "robots": [{"id": 0, "start": [0, 0]}],
+                                    "tasks": [{"id": "a", "position": [1, 1]}]}))
+    listener = Listener(executor, ros_context, [(topics.DIAGNOSTICS, DiagnosticArray, 10)])
+    nodes = add(executor,
+                CoordinatorNode(context=ros_context, parameter_overrides=overrides(
+                    worlds_file=str(tmp_path / "worlds.json"), out=str(tmp_path / "r.jsonl"),
+                    startup_timeout=600.0)),
+                OracleNode(context=ros_context),
+                FleetSimNode(context=ros_context,
+                             parameter_overrides=overrides(scenario_file=str(scenario))),
+                FeederNode(context=ros_context,
+                           parameter_overrides=overrides(scenario_file=str(scenario))),
+                ObserverNode(context=ros_context, parameter_overrides=overrides(
+                    scenario_file=str(scenario), events_path=str(tmp_path / "events.json"))))
+    expected = {"gaca_coordinator": "discovering", "gaca_oracle": "idle",
+                "fleet_sim": "waiting", "task_feeder": "waiting", "fleet_observer": "waiting"}
+    assert {n.get_name(): n.status().phase for n in nodes} == expected
+
+    def published() -> dict[str, str]:
+        return {s.hardware_id: dict((v.key, v.value) for v in s.values)["phase"]
+                for a in listener.got[topics.DIAGNOSTICS] for s in a.status}
+    spin_until(lambda: expected.items() <= published().items(), "every node's status")
+    assert nodes[0].status().world is None and nodes[2].status().world == "quiet"
+
+
 def test_robot_ids_run_several_robots_in_one_process(executor, ros_context):
     nodes = make_robots(context=ros_context, parameter_overrides=overrides(robot_ids=[2, 5]))
     add(executor, *nodes)

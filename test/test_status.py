@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gaca_ros.ros.protocol.status import DROPPED_PREFIX, NodeStatus
+from gaca_ros.ros.protocol.status import DROPPED_PREFIX, NodeStatus, parse_peers
 
 
 def test_a_status_lists_its_values_in_order_and_only_the_reasons_that_dropped_something():
@@ -13,6 +13,14 @@ def test_a_status_lists_its_values_in_order_and_only_the_reasons_that_dropped_so
         ("received", "9"), ("sent", "5"), ("route_tasks", ""),
         (DROPPED_PREFIX + "duplicate", "1"), (DROPPED_PREFIX + "stale", "2")]
     assert status.message == "running in run:2:gaca, round 4, 3 dropped"
+
+
+def test_a_fleet_robot_status_names_the_robots_it_hears():
+    status = NodeStatus("robot_1", 1, "idle", peers=(0, 1, 4))
+    assert status.values()[-1] == ("peers", "0,1,4")
+    assert parse_peers("0,1,4") == {0, 1, 4} and parse_peers("") == frozenset()
+    assert parse_peers("0,x") is None
+    assert "peers" not in dict(NodeStatus("robot_1", 1).values())  # not localised yet
 
 
 def test_an_idle_status_says_so():

@@ -289,6 +289,11 @@ class OnlineRobot:
     def task(self, task_id: str) -> Task:
         return self._tasks[task_id]
 
+    def peers(self, now: float) -> tuple[int, ...]:
+        """The robots it counts alive at ``now``, itself included (no loss is announced
+        here): what its status shows, so a start-up can wait until robots hear each other."""
+        return tuple(sorted(self._alive(now, announce=False)))
+
     @property
     def rounds(self) -> int:
         """Rounds this robot has ticked since it started (its public status)."""

@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -42,6 +43,9 @@ from gaca_ros.lab.experiment import parse_algorithms
 from gaca_ros.lab.records import RecordWriter
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
+from gaca_ros.ros.nodes.diagnostics import DEPTH as DIAGNOSTICS_DEPTH
+from gaca_ros.ros.nodes.diagnostics import heard_peers, publish_status
+from gaca_ros.ros.protocol.status import NodeStatus, deaf_robots
 from gaca_ros.ros.protocol.rejects import log_rejected
 from gaca_ros.service import ORACLE_LABEL, RunSettings
 from gaca_ros.wire.trust import COORDINATOR_IDENTITY, UNAUTHENTICATED, Trust, TrustError
@@ -99,11 +103,15 @@ class CoordinatorNode(Node):
                                                     qos.oracle())
         self._world_sub = self.create_subscription(String, topics.WORLD, self._on_world,
                                                    qos.world_reader())
+        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics,
+                                 DIAGNOSTICS_DEPTH)
         self._timer = self.create_timer(0.1, self._on_tick)
         self.done = Future()
         self.exit_code = 0
         self.summary: dict[str, Any] = {}
         self.dropped: Counter[str] = Counter()
+        self.received = 0  # results and oracle answers heard (before any check)
+        self.sent = 0  # worlds and oracle requests published
         self._job: Job | None = None
         self._started = time.monotonic()
         self._oracle_progress = self._started
@@ -112,18 +120,29 @@ class CoordinatorNode(Node):
         self._traffic = Traffic(timeout=p.world_timeout, backoff=TURN_BACKOFF)
         self._graph_at = -GRAPH_PERIOD
         self._robots_present: set[int] = set()
+        self._peers: dict[int, frozenset[int]] = {}  # robot -> the robots it hears (status)
         self._coordinators = 1
         self._start_at: float | None = None
         self._oracle_present = False
         self._warned: set[str] = set()
         #: World name -> the job whose message asked the oracle for it.
         self._requested: dict[str, Job] = {}
+        publish_status(self, self.status)
         signing = "signing as coordinator" if self._trust.enabled else "signing off"
         self.get_logger().info(f"{len(self.campaign.jobs)} job(s) over "
                                f"{len(self.campaign.entries)} world(s); waiting for "
                                f"{self._robots} of robot nodes robot_0..robot_"
                                f"{max(self._agents, self._robots) - 1}"
                                f"{' and the oracle node' if p.use_oracle else ''}; {signing}")
+
+    def status(self) -> NodeStatus:
+        """The coordinator's public status (also on ``/diagnostics``): ``discovering`` the
+        fleet, ``running`` its campaign (``world``: the job out now), then ``done``."""
+        job = self._job
+        phase = "done" if self.done.done() else "running" if self._running else "discovering"
+        return NodeStatus(self.get_name(), phase=phase,
+                          world=None if job is None else job.message.world_id,
+                          received=self.received, sent=self.sent, dropped=dict(self.dropped))
 
     def _worlds(self) -> list[World]:
         p = self.params
@@ -204,10 +223,21 @@ class CoordinatorNode(Node):
             self._warned.add(key)
             self.get_logger().warning(text)
 
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        prefix = self.get_namespace().rstrip("/") + "/"
+
+        def robot_of(status: DiagnosticStatus) -> int | None:
+            name = status.name.removeprefix(prefix) if status.name.startswith(prefix) else ""
+            match = startup.ROBOT_NAME.fullmatch(name)
+            return None if match is None else int(match.group(1))
+
+        self._peers.update(heard_peers(msg, robot_of))
+
     def _fleet_discovered(self) -> bool:
-        """Every expected robot node and the oracle node are on the graph, and the robots'
-        state endpoints are known too (robots discover each other at about the same time,
-        so the first world does not pay for discovery)."""
+        """Every expected robot node and the oracle node are on the graph with their state
+        endpoints, and every robot says (its ``peers`` on ``/diagnostics``) that it has
+        matched every other one (:meth:`_missing`): what the coordinator sees is not what
+        the robots see, and a first world run before they match pays rounds of timeouts."""
         robots = self._robots
         return not self._missing() and self.count_publishers(topics.STATE) >= robots and \
             self.count_subscribers(topics.STATE) >= robots
@@ -223,11 +253,18 @@ class CoordinatorNode(Node):
                                                 f"{unheard})"]
         if self.params.use_oracle and not self._oracle_present:
             out.append("the oracle node")
+        name = topics.robot_node_name
+        deaf = deaf_robots(self._robots_present, self._peers)
+        if deaf:
+            out.append("the robots' matching of each other (" + "; ".join(
+                f"{name(r)} not hearing {', '.join(name(m) for m in missing)}"
+                for r, missing in deaf.items()) + ")")
         return " and ".join(out)
 
     def _open(self, kind: str, text: str) -> tuple[str | None, str] | None:
         """(signer, body) of a received text whose signature is good (or signing is off);
         None for a text dropped as ``unauthenticated`` (counted, logged)."""
+        self.received += 1
         try:
             signer, body = self._trust.open(text)
         except TrustError as exc:
@@ -355,8 +392,10 @@ class CoordinatorNode(Node):
         if job.message.oracle and job.world.name not in self._requested:
             self._requested[job.world.name] = job
             self._request_pub.publish(String(data=self._seal(job)))
+            self.sent += 1
         if job.label != ORACLE_LABEL:  # an oracle-only job has no robots to wait for
             self._world_pub.publish(String(data=self._seal(job)))
+            self.sent += 1
         if job.complete:
             self._close(job, now)
 

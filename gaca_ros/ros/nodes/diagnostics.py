@@ -9,7 +9,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from gaca_ros.ros.protocol import topics
-from gaca_ros.ros.protocol.status import PERIOD, NodeStatus
+from gaca_ros.ros.protocol.status import PERIOD, NodeStatus, parse_peers
 
 #: Messages ``/diagnostics`` keeps per publisher (its readers take them at once).
 DEPTH = 10
@@ -31,3 +31,16 @@ def publish_status(node: Node, status: Callable[[], NodeStatus],
     """Publish ``status()`` of ``node`` on ``/diagnostics`` every ``period`` seconds."""
     publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, DEPTH)
     node.create_timer(period, lambda: publisher.publish(diagnostic_array(status(), node)))
+
+
+def heard_peers(array: DiagnosticArray, robot_of: Callable[[DiagnosticStatus], int | None]
+                ) -> dict[int, frozenset[int]]:
+    """The ``peers`` each robot's status in ``array`` names, by robot id; ``robot_of``
+    says which robot a status is from (None: not one the reader follows)."""
+    out: dict[int, frozenset[int]] = {}
+    for status in array.status:
+        robot = robot_of(status)
+        peers = next((parse_peers(v.value) for v in status.values if v.key == "peers"), None)
+        if robot is not None and peers is not None:
+            out[robot] = peers
+    return out

@@ -36,6 +36,8 @@ from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.online.scenario import load_scenario
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
+from gaca_ros.ros.nodes.diagnostics import publish_status
+from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.wire import fleet as wire
 from gaca_ros.ros.protocol.fleet_params import OBSERVER
 from gaca_ros.ros.nodes.fleet_robot import goal_task_id
@@ -164,6 +166,15 @@ class ObserverNode(Node):
             self.create_subscription(msg_type, name, partial(
                 self._on_raw, name, msg_type, handlers.get(name)), profile, raw=True)
         self.create_timer(0.1, self._on_timer)
+        publish_status(self, self.status)
+
+    def status(self) -> NodeStatus:
+        """The observer's public status (also on ``/diagnostics``): ``waiting`` for the
+        start, ``observing``, then ``done`` with its verdict written."""
+        phase = ("waiting" if self.start is None else
+                 "observing" if self.exit_code is None else "done")
+        return NodeStatus(self.get_name(), phase=phase, world=self.scenario.name,
+                          received=self.state_messages + self.statuses + len(self.log.events))
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9

@@ -142,7 +142,7 @@ class FleetRobotNode(Node):
         return NodeStatus(name, self.robot_id, robot.phase,
                           None if spec is None else f"{spec.number}/{spec.proposer}",
                           robot.rounds, self.received, self.sent, dict(self.dropped),
-                          len(robot.route()))
+                          len(robot.route()), robot.peers(self._now()))
 
     # ------------------------------------------------------------------ inputs
 

@@ -5,6 +5,8 @@ Point robots drive at the scenario's speed along the routes their fleet robots p
 (and at once on every arrival at a route point), and ``/clock`` advances by
 ``time_scale`` simulated seconds per wall second, so every other node runs on
 ``use_sim_time``. A robot whose state has not been heard for ``stall_timeout`` holds still.
+The scenario starts once every initial robot has been heard and says on ``/diagnostics``
+(its ``peers``) that it hears every other one, so the first epoch has the whole roster.
 
 More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.nodes.fleet_sim``.
 """
@@ -20,6 +22,7 @@ from pathlib import Path as FsPath
 from typing import Any, Iterable
 
 from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
@@ -32,9 +35,11 @@ from std_msgs.msg import String
 from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.online.scenario import Scenario, load_scenario
 from gaca_ros.ros.protocol import params, topics
-from gaca_ros.ros.nodes import qos
+from gaca_ros.ros.nodes import qos, startup
+from gaca_ros.ros.nodes.diagnostics import heard_peers, publish_status
 from gaca_ros.ros.protocol.fleet_params import FLEET_SIM
 from gaca_ros.ros.protocol.motion import Body
+from gaca_ros.ros.protocol.status import NodeStatus, deaf_robots
 from gaca_ros.ros.nodes.poses import pose_stamped
 from gaca_ros.ros.nodes.fleet_robot import STATE_FLEET
 from gaca_ros.ros.runtime import spin_until_shutdown as spin
@@ -59,6 +64,12 @@ def robot_groups(scenario: Scenario, per_process: int) -> list[list[int]]:
 def start_message(start: float, unheard: Iterable[int] = ()) -> str:
     """The sim's start (ROS time) and the initial robots it never heard (started without)."""
     return json.dumps({"kind": "sim_start", "time": start, "unheard": sorted(unheard)})
+
+
+def _robot_of(status: DiagnosticStatus) -> int | None:
+    """A fleet robot's id from its status (hardware id ``robot_<id>``), else None."""
+    match = startup.ROBOT_NAME.fullmatch(status.hardware_id)
+    return None if match is None else int(match.group(1))
 
 
 def parse_unheard(text: str) -> list[int]:
@@ -92,7 +103,9 @@ class FleetSimNode(Node):
         self.start: float | None = None
         self.bodies: dict[int, Body] = {}
         self.heard: dict[int, float] = {}
+        self.received = 0  # robot states heard
         self._wall_heard: dict[int, float] = {}
+        self._peers: dict[int, frozenset[int]] = {}  # robot -> whom it hears, by its status
         self._all_heard_at: float | None = None
         self._next_pose = 0.0
         self._joins = {j.robot: j for j in self.scenario.joins}
@@ -113,10 +126,18 @@ class FleetSimNode(Node):
         self.create_subscription(String, topics.FLEET_STATE, self._on_state,
                                  qos.state(fleet_size=STATE_FLEET))
         self.create_subscription(String, topics.SIM_CONTROL, self._on_control, qos.tasks())
+        self.create_subscription(DiagnosticArray, topics.DIAGNOSTICS, self._on_diagnostics, 10)
         if p.run_dir:
             self._start_robots(FsPath(p.run_dir))
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(1.0 / p.clock_rate, self._on_tick, clock=self._wall)
+        publish_status(self, self.status)
+
+    def status(self) -> NodeStatus:
+        """The sim's public status (also on ``/diagnostics``): ``waiting`` for the initial
+        robots to hear each other, then ``running`` the scenario."""
+        return NodeStatus(self.get_name(), phase="waiting" if self.start is None else "running",
+                          world=self.scenario.name, received=self.received)
 
     # ----------------------------------------------------------------- wiring
 
@@ -155,8 +176,12 @@ class FleetSimNode(Node):
             state = decode_state(body_of(msg.data))  # unchecked: the sim, not a robot
         except CodecError:
             return  # the robots count and log bad states; the sim only needs who is alive
+        self.received += 1
         self.heard[state.sender] = self.now
         self._wall_heard.setdefault(state.sender, time.monotonic())
+
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        self._peers.update(heard_peers(msg, _robot_of))
 
     def _on_route(self, robot: int, msg: Path) -> None:
         body = self.bodies.get(robot)
@@ -220,18 +245,21 @@ class FleetSimNode(Node):
             return
         initial = {r for r, _ in self.scenario.robots}
         unheard = initial - set(self._wall_heard)
+        deaf = deaf_robots(initial - unheard, self._peers)
         wall = time.monotonic()
-        if not unheard:
+        if not unheard and not deaf:
             if self._all_heard_at is None:
                 self._all_heard_at = wall
             ready = wall - self._all_heard_at >= self.params.start_margin
         else:
             ready = wall - self._created > self.params.wait_timeout
             if ready:
+                name = topics.robot_node_name
                 self.get_logger().warning(
-                    f"{', '.join(topics.robot_node_name(r) for r in sorted(unheard))} never "
-                    f"heard within wait_timeout {self.params.wait_timeout} s; starting "
-                    "without them")
+                    f"within wait_timeout {self.params.wait_timeout} s: never heard "
+                    f"{[name(r) for r in sorted(unheard)]}; not hearing all the others "
+                    f"{ {name(r): [name(m) for m in missing] for r, missing in deaf.items()} }"
+                    "; starting anyway")
         if ready:
             self.start = self.now
             self._start_pub.publish(String(data=start_message(self.start, unheard)))

@@ -37,6 +37,8 @@ from gaca_ros.core.world import World
 from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
+from gaca_ros.ros.nodes.diagnostics import publish_status
+from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.ros.protocol.rejects import log_rejected
 from gaca_ros.wire.trust import ORACLE_IDENTITY, UNAUTHENTICATED, Trust, TrustError
 from gaca_ros.ros.runtime import start_process
@@ -89,8 +91,21 @@ class OracleNode(Node):
         self._worker = threading.Thread(target=self._work, name="oracle-solver", daemon=True)
         self._worker.start()
         self.solved = 0
+        self.received = 0  # requests heard (before any check)
+        self.sent = 0  # answers published
+        self._solving: str | None = None  # the world name the worker is solving
+        publish_status(self, self.status)
+
+    def status(self) -> NodeStatus:
+        """The oracle's public status (also on ``/diagnostics``): ``solving`` a world (its
+        name) or ``idle``; dropped requests by reason."""
+        solving = self._solving
+        return NodeStatus(self.get_name(), phase="idle" if solving is None else "solving",
+                          world=solving, received=self.received, sent=self.sent,
+                          dropped=dict(self.dropped))
 
     def _on_world(self, msg: String) -> None:
+        self.received += 1
         try:
             signer, body = self._trust.open(msg.data)
             world_msg = codec.decode_world_within(body, self.params)
@@ -125,7 +140,9 @@ class OracleNode(Node):
     def _work(self) -> None:
         while (job := self._queue.get()) is not None:
             digest, msg = job
+            self._solving = msg.world.name
             answer = solve(msg, solver=self.params.solver, time_limit=self.params.time_limit)
+            self._solving = None
             if self._stopping.is_set():
                 break  # the node is being destroyed: its publisher may be gone
             self.solved += 1
@@ -143,6 +160,7 @@ class OracleNode(Node):
         mine = replace(answer, world_id=request.world_id, world=request.world.name)
         self._log(mine)  # logged first: whoever hears the answer finds it in the log
         self._pub.publish(String(data=self._trust.seal(codec.encode_oracle(mine))))
+        self.sent += 1
         status = "optimal" if mine.optimal else f"gap {mine.gap}"
         self.get_logger().info(
             f"world {mine.world}: cost {mine.cost} ({status}, {mine.seconds:.2f} s)"

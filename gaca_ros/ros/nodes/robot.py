@@ -231,13 +231,19 @@ class RobotNode(Node):
         ``matching`` until its peers are matched, ``running``, then ``done``."""
         run = self._run
         if run is None:
-            return NodeStatus(self.get_name(), self.robot_id)
+            return NodeStatus(self.get_name(), self.robot_id, peers=self._matched_peers())
         sync = run.sync
         phase = ("done" if run.route is not None else "matching" if sync is None
                  else "running")
         return NodeStatus(self.get_name(), self.robot_id, phase, run.world.world_id,
                           sync.round if sync is not None else 0, run.received, run.sent,
-                          run.drop_counts(), None if run.route is None else len(run.route))
+                          run.drop_counts(), None if run.route is None else len(run.route),
+                          self._matched_peers())
+
+    def _matched_peers(self) -> tuple[int, ...]:
+        """The robots whose state endpoints this node's graph holds, itself included: whom
+        it can hear (a coordinator waits for every robot to match every other one)."""
+        return tuple(sorted(startup.robots_heard(self) | {self.robot_id}))
 
     # -------------------------------------------------------------- callbacks
 

@@ -26,6 +26,8 @@ from std_msgs.msg import String
 from gaca_ros.core.online.scenario import Scenario, Task, load_scenario
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
+from gaca_ros.ros.nodes.diagnostics import publish_status
+from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.wire import fleet as wire
 from gaca_ros.ros.protocol.fleet_params import FEEDER, parse_cancels
 from gaca_ros.ros.runtime import spin_until_shutdown as spin
@@ -82,6 +84,15 @@ class FeederNode(Node):
                       for topic in self._topics()}
         self.create_subscription(String, topics.SIM_START, self._on_start, qos.latched())
         self.create_timer(0.02, self._on_timer)
+        publish_status(self, self.status)
+
+    def status(self) -> NodeStatus:
+        """The feeder's public status (also on ``/diagnostics``): ``waiting`` for the sim's
+        start, ``feeding`` the scenario's timeline, ``done`` once all of it is out."""
+        phase = ("waiting" if self.start is None else
+                 "done" if self.published == len(self.entries) else "feeding")
+        return NodeStatus(self.get_name(), phase=phase, world=self.scenario.name,
+                          sent=self.published)
 
     @staticmethod
     def _topics() -> tuple[str, ...]:

@@ -72,8 +72,8 @@ FLEET_SIM: tuple[Param, ...] = table("fleet_sim", {
                             "the sim starts."),
     "robots_per_process": Doc("Initial robots per process (a robot the scenario kills gets "
                               "its own, and so does each joining robot).", (1, INT_MAX)),
-    "start_margin": Doc("Wall seconds every initial robot must have been heard before the "
-                        "scenario starts, so that they have heard each other too.",
+    "start_margin": Doc("Wall seconds the scenario waits once every initial robot says (its "
+                        "peers on /diagnostics) it hears every other one.",
                         (0.0, FLOAT_MAX)),
     "wait_timeout": Doc("Wall seconds to wait for every initial robot before the scenario "
                         "starts anyway.", _SECONDS),

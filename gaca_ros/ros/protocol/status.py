@@ -9,7 +9,7 @@ diagnostic aggregator read it. Values are text, as ``diagnostic_msgs/KeyValue`` 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Mapping
+from typing import Iterable, Mapping
 
 #: Seconds between two publications on ``/diagnostics`` (diagnostic_updater's default).
 PERIOD = 1.0
@@ -32,6 +32,9 @@ class NodeStatus:
     sent: int = 0
     dropped: Mapping[str, int] = field(default_factory=dict)
     route_tasks: int | None = None
+    #: the robots this one counts alive, itself included (``None``: not a fleet robot, or
+    #: not localised yet); a start-up waits until every robot counts every other one
+    peers: tuple[int, ...] | None = None
 
     def values(self) -> list[tuple[str, str]]:
         """Key/value pairs of the diagnostic message, in a fixed order."""
@@ -39,6 +42,8 @@ class NodeStatus:
                ("phase", self.phase), ("world", self.world or ""), ("round", str(self.round)),
                ("received", str(self.received)), ("sent", str(self.sent)),
                ("route_tasks", "" if self.route_tasks is None else str(self.route_tasks))]
+        if self.peers is not None:
+            out.append(("peers", ",".join(str(robot) for robot in self.peers)))
         out += [(DROPPED_PREFIX + reason, str(count))
                 for reason, count in sorted(self.dropped.items()) if count]
         return out
@@ -49,3 +54,20 @@ class NodeStatus:
         where = f" in {self.world}, round {self.round}" if self.world else ""
         dropped = sum(self.dropped.values())
         return f"{self.phase}{where}" + (f", {dropped} dropped" if dropped else "")
+
+
+def parse_peers(text: str) -> frozenset[int] | None:
+    """The ``peers`` value of a status (:meth:`NodeStatus.values`) as ids; None if not one."""
+    try:
+        return frozenset(int(part) for part in text.split(",") if part)
+    except ValueError:
+        return None
+
+
+def deaf_robots(initial: Iterable[int],
+                peers: Mapping[int, frozenset[int]]) -> dict[int, list[int]]:
+    """The initial robots that do not yet hear all the others (by their last ``peers``),
+    each with the ones it misses; a robot that has said nothing misses them all."""
+    everyone = set(initial)
+    out = {robot: sorted(everyone - peers.get(robot, frozenset())) for robot in everyone}
+    return {robot: missing for robot, missing in sorted(out.items()) if missing}
