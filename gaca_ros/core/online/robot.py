@@ -25,12 +25,13 @@ import numpy as np
 
 from gaca_ros.core.algorithms import make_allocator
 from gaca_ros.core.interface import AgentState, Allocator, AllocatorFactory
+from gaca_ros.core.online import delivery
 from gaca_ros.core.online.scenario import Point, Task
 from gaca_ros.core.refine import refine_route
 from gaca_ros.core.world import World, make_world
 
 #: Every event an online robot emits (``drain_events``); ``fleet_event.v1`` lists the same.
-EVENT_KINDS = ("done", "started", "assigned", "epoch", "robot_lost", "silent")
+EVENT_KINDS = ("done", "started", "assigned", "epoch", "robot_lost", "silent", "waiting")
 #: (number, proposer): the order in which epochs supersede each other.
 EpochKey = tuple[int, int]
 #: Builds an epoch's world from (epoch key, starts, task positions); lets an in-process fleet
@@ -51,6 +52,10 @@ class OnlineSettings:
     ``refine``: each robot reorders its own allocated tasks (2-opt, or-opt from its epoch
     start, ``core.refine``) when an epoch takes effect; ownership does not change, so the
     fleet needs no further agreement.
+    ``delivery``: ``at_least_once`` (no task waits on a silent robot; a partition may have a
+    task done twice) or ``at_most_once`` (never twice; a task may wait for a partition to
+    heal), with ``fleet_size`` the robots of the fleet, whose majority is the quorum
+    (``core.online.delivery``, docs/delivery.md; 0: ``run_online`` counts the scenario's).
     """
 
     round_time: float = 0.05
@@ -60,8 +65,16 @@ class OnlineSettings:
     tolerance: float = 1e-6
     reallocate: bool = True
     refine: bool = True
+    delivery: str = "at_least_once"
+    fleet_size: int = 0
 
     def __post_init__(self) -> None:
+        if self.delivery not in delivery.DELIVERIES:
+            raise ValueError(f"delivery must be one of {delivery.DELIVERIES}, got "
+                             f"{self.delivery!r}")
+        if not (isinstance(self.fleet_size, int) and self.fleet_size >= 0):
+            raise ValueError(f"fleet_size must be a non-negative integer, got "
+                             f"{self.fleet_size!r}")
         for name in ("round_time", "dropout", "heartbeat"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
@@ -96,6 +109,8 @@ class StartReport:
     start: Point
     kept: tuple[str, ...]
     done: tuple[str, ...]  # epoch tasks the reporter knew done or cancelled
+    seen: Mapping[int, delivery.Seen] = field(default_factory=dict)  # at most once only
+    voids: tuple[int, ...] = ()  # at most once only
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,6 +141,7 @@ class RobotState:
     effective: EpochKey | None  # the epoch whose routes the sender drives
     reports: Mapping[int, StartReport] = field(default_factory=dict)
     alloc: AgentState | None = None
+    vouch: delivery.Vouch | None = None  # at most once only
 
 
 def default_world_factory(key: EpochKey, starts: Sequence[Point],
@@ -178,6 +194,9 @@ class OnlineRobot:
         self._last_sent = -math.inf
         self._rejoin = False  # silent past the dropout: propose an epoch with itself back in
         self._events: list[dict[str, Any]] = []
+        self._kept: tuple[str, ...] = ()  # what this robot keeps in the epoch allocating
+        self._ledger = (delivery.Ledger(robot_id, self.settings.fleet_size)
+                        if self.settings.delivery == "at_most_once" else None)
 
     # ---------------------------------------------------------------- inputs
     def task_released(self, task: Task, now: float) -> None:
@@ -200,7 +219,8 @@ class OnlineRobot:
         while self._route:
             head = self._route[0]
             goal = self._tasks[head].position
-            if math.dist(goal, self.position) > self.settings.tolerance:
+            if math.dist(goal, self.position) > self.settings.tolerance \
+                    or self._unvouched(head, now):
                 return
             self._done[head] = self.robot_id
             self._changed()
@@ -216,8 +236,13 @@ class OnlineRobot:
         if self._rounds > self.settings.discovery_rounds:
             stalled = self.spec is not None and self.phase != "idle" \
                 and not set(self.spec.roster) <= alive
-            if stalled or (self.phase == "idle" and self._needs_epoch(alive)):
+            if (stalled or (self.phase == "idle" and self._needs_epoch(alive))) \
+                    and self._quorate(alive, now):
                 self._propose(alive, now)
+        if self._ledger is not None and self._ledger.overdue(now, self.settings.heartbeat):
+            self._emit("waiting", now, task=self._ledger.doing, robot=self.robot_id,
+                       reason="quorum", vouchers=self._ledger.vouchers(self._key()),
+                       needed=self._ledger.quorum)
         alloc = None
         if self.phase == "alloc" and self._allocator is not None:
             started = time.process_time()
@@ -246,10 +271,16 @@ class OnlineRobot:
             self._lost.discard(state.sender)
             self._merge(state.sender, state.knowledge)
             epoch = state.epoch
+            if self._ledger is not None:
+                self._ledger.heard(state.sender, state.time, state.vouch,
+                                   None if epoch is None else epoch.key, state.effective)
             if epoch is not None and epoch is not self.spec and (
-                    self.spec is None or epoch.key > self.spec.key):
+                    self.spec is None or epoch.key > self.spec.key) and (
+                    self._ledger is None or self._ledger.may_adopt(epoch.roster)):
                 self._adopt(epoch, now)
         self._prune_route(now)
+        if self._ledger is not None and self._ledger.doing is not None:
+            self.pose(self.position, now)  # vouchers heard: the task waited at may be done
         if self.spec is None:
             return
         key = self.spec.key
@@ -295,6 +326,12 @@ class OnlineRobot:
         return tuple(sorted(self._alive(now, announce=False)))
 
     @property
+    def holding(self) -> str | None:
+        """At most once: the task this robot has reached and waits at until a quorum of
+        the fleet vouches for it (None: not waiting)."""
+        return None if self._ledger is None else self._ledger.doing
+
+    @property
     def rounds(self) -> int:
         """Rounds this robot has ticked since it started (its public status)."""
         return self._rounds
@@ -308,7 +345,8 @@ class OnlineRobot:
         """When this robot needs its next round: the next tick of the round clock (rounds
         fall on multiples of ``round_time``) while it has work, else at its heartbeat or
         the first dropout expiry."""
-        busy = self.phase != "idle" or self._rounds <= self.settings.discovery_rounds
+        busy = self.phase != "idle" or self._rounds <= self.settings.discovery_rounds \
+            or (self._ledger is not None and (self._ledger.owed or self.holding is not None))
         if busy or self._needs_epoch(self._alive(now, announce=False)):
             return self._next_round(now)
         due = self._last_sent + self.settings.heartbeat
@@ -327,9 +365,14 @@ class OnlineRobot:
     def _state(self, now: float, alloc: AgentState | None) -> RobotState:
         self._last_sent = now
         in_epoch = self.phase in ("gather", "alloc")
+        vouch = None
+        if self._ledger is not None:
+            vouch = self._ledger.vouch()
+            self._ledger.sent()
         return RobotState(self.robot_id, now, self.position, tuple(self._route),
                           self._knowledge(), self.spec, self.effective,
-                          MappingProxyType(dict(self._reports)) if in_epoch else {}, alloc)
+                          MappingProxyType(dict(self._reports)) if in_epoch else {}, alloc,
+                          vouch)
 
     def _wake(self, now: float) -> None:
         """Give everything up after a silence of its own longer than the dropout.
@@ -358,6 +401,31 @@ class OnlineRobot:
         # it was the one away: the peers it heard before get a fresh dropout window rather
         # than being declared lost for a silence that was its own
         self._heard = {robot: now for robot in self._heard if robot not in self._lost}
+
+    def _key(self) -> EpochKey | None:
+        return None if self.spec is None else self.spec.key
+
+    def _unvouched(self, head: str, now: float) -> bool:
+        """At most once: reached ``head``, but a quorum has not yet vouched for a state
+        sent since; waits there (True). The task is done once the quorum is in."""
+        ledger = self._ledger
+        if ledger is None:
+            return False
+        ledger.arrive(head, now)
+        if self.phase == "outside" or not ledger.may_do(self._key()):
+            return True
+        ledger.did()
+        return False
+
+    def _quorate(self, alive: set[int], now: float) -> bool:
+        """At most once: only a quorum of the fleet may propose (and so allocate)."""
+        ledger = self._ledger
+        if ledger is None:
+            return True
+        if ledger.short(alive):  # said once per shortage
+            self._emit("waiting", now, robot=self.robot_id, reason="no_quorum",
+                       heard=len(alive), needed=ledger.quorum)
+        return ledger.may_propose(alive)
 
     def _emit(self, kind: str, now: float, **fields: Any) -> None:
         assert kind in EVENT_KINDS, kind
@@ -442,12 +510,27 @@ class OnlineRobot:
         self._set_route(kept, now)
         start = self._tasks[kept[-1]].position if kept else self.position
         gone = tuple(t for t in spec.tasks if t in self._done or t in self._cancelled)
-        self._reports[self.robot_id] = StartReport(self.robot_id, start, tuple(kept), gone)
+        extra: dict[str, Any] = {}
+        if self._ledger is not None:  # at most once: what it saw, then its vote
+            extra = {"seen": self._ledger.seen(spec.roster),
+                     "voids": self._ledger.voids(spec.roster)}
+            self._ledger.voted(spec.key, spec.roster)
+        self._reports[self.robot_id] = StartReport(self.robot_id, start, tuple(kept), gone,
+                                                   **extra)
 
     def _start_allocation(self, now: float) -> None:
         assert self.spec is not None
         reports = [self._reports[r] for r in self.spec.roster]
-        taken = {t for rep in reports for t in (*rep.kept, *rep.done)}
+        doubt, voided = delivery.settle(self.spec.roster, reports) \
+            if self._ledger is not None else ({}, set())
+        self._kept = () if self.robot_id in voided else self._reports[self.robot_id].kept
+        if self.robot_id in voided:  # voted out meanwhile: what it kept may be someone's
+            self._set_route([], now)
+        for task, holder in doubt.items():
+            self._emit("waiting", now, task=task, robot=holder, reason="in_doubt",
+                       epoch=self.spec.number)
+        taken = {t for rep in reports if rep.robot not in voided for t in rep.kept}
+        taken |= {t for rep in reports for t in rep.done} | doubt.keys()
         self._epoch_ids = [t for t in self.spec.tasks if t not in taken]
         if not self._epoch_ids:
             self._take_effect([], now)
@@ -484,7 +567,7 @@ class OnlineRobot:
 
     def _take_effect(self, allocated: list[str], now: float) -> None:
         assert self.spec is not None
-        kept = list(self._reports[self.robot_id].kept)
+        kept = list(self._kept)
         self._set_route([t for t in kept + allocated
                          if t not in self._done and t not in self._cancelled], now)
         for task in allocated:
@@ -509,6 +592,8 @@ class OnlineRobot:
     def _set_route(self, route: list[str], now: float) -> None:
         head = self._route[0] if self._route else None
         self._route = list(route)
+        if self._ledger is not None and self._ledger.doing not in self._route[:1]:
+            self._ledger.leave()
         if self._route and self._route[0] != head:
             self._emit("started", now, task=self._route[0], robot=self.robot_id)
 

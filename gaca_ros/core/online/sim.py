@@ -17,6 +17,9 @@ and its baselines are measured the same way.
 
 from __future__ import annotations
 
+import dataclasses
+import heapq
+import itertools
 import json
 import math
 import weakref
@@ -28,6 +31,7 @@ from typing import Any, Mapping, Protocol
 import numpy as np
 
 from gaca_ros.core.interface import AgentState, AllocatorFactory
+from gaca_ros.core.online.network import Network
 from gaca_ros.core.online.robot import (EpochKey, EpochSpec, Knowledge, OnlineRobot,
                                         OnlineSettings, RobotState)
 from gaca_ros.core.online.scenario import Point, Scenario, Task
@@ -144,11 +148,13 @@ class SharedWorlds:
 
 
 class RobotFleet:
-    """The decentralised fleet: one :class:`OnlineRobot` each, every state heard by all."""
+    """The decentralised fleet: one :class:`OnlineRobot` each, every state heard by all at
+    once, or as ``network`` lets it through (a delayed state arrives at a round)."""
 
     def __init__(self, algorithm: str, settings: OnlineSettings,
                  options: Mapping[str, Any] | None = None,
-                 allocator_factory: AllocatorFactory | None = None) -> None:
+                 allocator_factory: AllocatorFactory | None = None,
+                 network: Network | None = None) -> None:
         self.algorithm = algorithm
         self.settings = settings
         self.options = dict(options or {})
@@ -160,6 +166,9 @@ class RobotFleet:
         self._events: list[dict[str, Any]] = []
         self._epochs: dict[int, dict[str, Any]] = {}
         self._lost: set[int] = set()
+        self.network = network
+        self._in_flight: list[tuple[float, int, int, RobotState]] = []  # (due, n, to, state)
+        self._sequence = itertools.count()
 
     def add_robot(self, robot: int, position: Point, now: float) -> None:
         self.robots[robot] = OnlineRobot(robot, position, algorithm=self.algorithm,
@@ -176,26 +185,57 @@ class RobotFleet:
 
     def observe(self, robot: int, position: Point, now: float) -> None:
         online = self.robots[robot]
-        before = len(online.route())
+        before = (len(online.route()), online.holding)
         online.pose(position, now)
-        if len(online.route()) != before:  # a task done: told at once, between rounds
+        if (len(online.route()), online.holding) != before:
+            # a task done, or reached and waiting for a quorum: told at once, between rounds
             self._deliver([online.announce(now)], now)
 
     def goal(self, robot: int) -> Point | None:
         return self.robots[robot].goal()
 
     def round(self, now: float) -> None:
+        due: dict[int, list[RobotState]] = {}
+        while self._in_flight and self._in_flight[0][0] <= now:
+            _, _, receiver, state = heapq.heappop(self._in_flight)
+            due.setdefault(receiver, []).append(state)
+        for receiver, states in due.items():
+            if receiver in self.robots:
+                self.robots[receiver].receive(states, now)
         self._deliver([robot.tick(now) for robot in self.robots.values()], now)
 
     def _deliver(self, states: list[RobotState], now: float) -> None:
-        for robot in self.robots.values():
-            robot.receive(states, now)
+        if self.network is None:
+            for robot in self.robots.values():
+                robot.receive(states, now)
+        else:
+            self._through(states, now)
         self.messages += len(states)
         assert self.bytes is not None
         self.bytes += sum(state_bytes(s) for s in states)
 
+    def _through(self, states: list[RobotState], now: float) -> None:
+        """Each state to each other robot as the network lets it: now, at a later round
+        (a delay rounds up to the round clock) or never."""
+        assert self.network is not None
+        period = self.settings.round_time
+        for receiver, robot in self.robots.items():
+            heard = []
+            for state in states:
+                if state.sender == receiver:
+                    continue
+                delay = self.network.fate(state.sender, receiver, now)
+                if delay == 0.0:
+                    heard.append(state)
+                elif delay is not None:
+                    due = math.ceil((now + delay) / period - 1e-9) * period
+                    heapq.heappush(self._in_flight,
+                                   (due, next(self._sequence), receiver, state))
+            robot.receive(heard, now)
+
     def next_wakeup(self, now: float) -> float:
-        return min((r.next_wakeup(now) for r in self.robots.values()), default=math.inf)
+        soonest = min((r.next_wakeup(now) for r in self.robots.values()), default=math.inf)
+        return min(soonest, self._in_flight[0][0]) if self._in_flight else soonest
 
     def drain_events(self) -> list[dict[str, Any]]:
         for robot in self.robots.values():
@@ -471,16 +511,22 @@ def summarize(run: OnlineRun) -> dict[str, Any]:
 def run_online(scenario: Scenario, algorithm: str = "gaca", *,
                settings: OnlineSettings | None = None,
                options: Mapping[str, Any] | None = None,
-               allocator_factory: AllocatorFactory | None = None) -> OnlineRun:
+               allocator_factory: AllocatorFactory | None = None,
+               network: Network | None = None) -> OnlineRun:
     """One online run: ``algorithm`` is gaca, cbba (decentralised, per ``settings``) or
     greedy (the dispatcher baseline); with ``allocator_factory`` the fleet runs the same
-    epochs with that allocator instead, and ``algorithm`` only names the run."""
+    epochs with that allocator instead, and ``algorithm`` only names the run. ``network``
+    injects partitions, loss and delay between robots (none: every state heard at once);
+    an at-most-once fleet without ``fleet_size`` is the scenario's robots and joins."""
     settings = settings or OnlineSettings()
+    if settings.delivery == "at_most_once" and not settings.fleet_size:
+        settings = dataclasses.replace(settings, fleet_size=len(scenario.robots)
+                                       + len(scenario.joins))
     if algorithm == "greedy" and allocator_factory is None:
         return simulate_online(scenario, GreedyFleet(settings), label="greedy")
     label = algorithm if settings.reallocate else f"{algorithm}-no-reallocation"
     return simulate_online(scenario, RobotFleet(algorithm, settings, options,
-                                                allocator_factory), label=label)
+                                                allocator_factory, network), label=label)
 
 
 def hindsight_world(scenario: Scenario) -> World:
