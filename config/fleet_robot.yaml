@@ -14,5 +14,7 @@
     heartbeat: 0.5
     discovery_rounds: 2
     reallocate: true
+    delivery: at_most_once
+    fleet_size: 0
     max_message_bytes: 8388608
     keystore: ''

@@ -25,6 +25,8 @@ ARGUMENTS = (
     ("use_sim_time", "true", "Robots on /clock (set false with a real fleet)."),
     ("algorithm", "gaca", "Allocator of each epoch: gaca or cbba."),
     ("exchange", "false", "Every robot runs the exchange phase after each epoch's auction."),
+    ("delivery", "at_most_once", "at_most_once or at_least_once (docs/delivery.md); the "
+     "quorum is a majority of the robots launched here."),
 )
 
 
@@ -42,7 +44,8 @@ def _fleet(context):
     actions = [Node(package="gaca_ros", executable="fleet_robot", namespace=f"robot_{i}",
                     parameters=[{"robot_id": i, "use_sim_time": sim_time,
                                  "algorithm": value["algorithm"],
-                                 "exchange": value["exchange"].lower() == "true"}],
+                                 "exchange": value["exchange"].lower() == "true",
+                                 "delivery": value["delivery"], "fleet_size": len(ids)}],
                     output="screen", emulate_tty=True) for i in ids]
     if sim:
         actions.append(Node(package="gaca_ros", executable="fleet_sim", output="screen",

@@ -57,13 +57,16 @@ def test_fleet_robot_declares_its_table(ros_context):
     from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT
     from gaca_ros.ros.nodes.fleet_robot import FleetRobotNode
 
-    node = FleetRobotNode(7, context=ros_context)
+    with pytest.raises(ValueError, match="fleet_size"):  # at most once needs the quorum
+        FleetRobotNode(7, context=ros_context)
+    node = FleetRobotNode(7, context=ros_context,
+                          parameter_overrides=[Parameter("fleet_size", value=8)])
     try:
         names = {n for n in node.list_parameters([], 0).names
                  if n not in ("use_sim_time", "start_type_description_service")}
         assert names == {p.name for p in FLEET_ROBOT}
         values = {n: node.get_parameter_or(n, Parameter(n, value=[])).value for n in names}
-        expected = {**params.defaults(FLEET_ROBOT), "robot_id": 7}
+        expected = {**params.defaults(FLEET_ROBOT), "robot_id": 7, "fleet_size": 8}
         assert {n: list(v) if not isinstance(v, (bool, int, float, str)) else v
                 for n, v in values.items()} == expected
         assert node.get_namespace() == "/robot_7" and node.robot is None  # no pose yet
@@ -92,7 +95,7 @@ def test_a_signed_fleet_robot_takes_only_sealed_states_and_signed_tasks(ros_cont
 
     keys = Keystore.load(create_keystore(tmp_path / "keys", robots=3))
     node = FleetRobotNode(0, context=ros_context, parameter_overrides=[
-        Parameter("keystore", value=str(keys.directory))])
+        Parameter("keystore", value=str(keys.directory)), Parameter("fleet_size", value=3)])
     sent: list[str] = []
     node._state_pub.publish = lambda msg: sent.append(msg.data)
     try:
@@ -121,7 +124,8 @@ def test_a_signed_fleet_robot_takes_only_sealed_states_and_signed_tasks(ros_cont
         assert node.dropped == {"unauthenticated": 6}
     finally:
         node.destroy_node()
-    insecure = FleetRobotNode(1, context=ros_context)  # no keystore: goal poses are tasks
+    insecure = FleetRobotNode(1, context=ros_context,  # no keystore: goal poses are tasks
+                              parameter_overrides=[Parameter("fleet_size", value=3)])
     try:
         insecure._on_pose(pose)
         insecure._on_goal(pose)

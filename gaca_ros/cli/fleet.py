@@ -15,6 +15,7 @@ from pathlib import Path
 
 from gaca_ros.cli import UsageError, require_ros
 from gaca_ros.cli.online import DEFAULTS, check_out_dir
+from gaca_ros.core.online.delivery import DELIVERIES
 from gaca_ros.core.online.robot import OnlineSettings
 from gaca_ros.core.online.scenario import load_scenario
 from gaca_ros.lab.online_eval import OUTPUT_FILES
@@ -42,6 +43,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--tolerance", type=float, default=DEFAULTS.tolerance, metavar="M",
                    help="a task is done within this distance of the pose (default: "
                    f"{DEFAULTS.tolerance}, as gaca online: the sim publishes exact arrivals)")
+    p.add_argument("--delivery", choices=DELIVERIES, default="at_most_once",
+                   help="at_most_once (default: never a task done twice; under a partition "
+                   "a task may wait) or at_least_once (no task waits on a silent robot; "
+                   "duplicates possible, counted); docs/delivery.md")
     p.add_argument("--cancel", action="append", default=[], metavar="TASK@TIME",
                    help="cancel TASK at scenario time TIME (repeatable)")
     p.add_argument("--deadline", type=float, default=None, metavar="S",
@@ -74,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(args.out)
     try:
         cancels = tuple(parse_cancels(",".join(args.cancel)))
-        settings = OnlineSettings(round_time=args.round_time, tolerance=args.tolerance)
+        settings = OnlineSettings(round_time=args.round_time, tolerance=args.tolerance,
+                                  delivery=args.delivery)
         config = FleetModeConfig(algorithm=args.algorithm, exchange=args.exchange,
                                  time_scale=args.time_scale,
                                  robots_per_process=args.robots_per_process,

@@ -15,6 +15,7 @@ from typing import Any
 
 from gaca_ros.cli import UsageError
 from gaca_ros.core.algorithms import ALGORITHMS
+from gaca_ros.core.online.delivery import DELIVERIES
 from gaca_ros.core.online.robot import OnlineSettings
 from gaca_ros.core.online.scenario import load_scenario
 from gaca_ros.lab.online_central import CENTRAL
@@ -43,6 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dropout", type=float, default=DEFAULTS.dropout, metavar="S",
                    help="silence after which a robot is lost and its tasks released "
                    f"(default: {DEFAULTS.dropout})")
+    p.add_argument("--delivery", choices=DELIVERIES, default=DEFAULTS.delivery,
+                   help="at_least_once (default: no task waits on a silent robot) or "
+                   "at_most_once (never a task done twice; a quorum of the scenario's robots "
+                   "decides); docs/delivery.md")
     p.add_argument("--no-refine", action="store_true",
                    help="robots keep the allocator's order of their new tasks (default: each "
                    "reorders its own route, 2-opt / or-opt, when an epoch takes effect)")
@@ -82,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     check_out_dir(args.out)
     settings = OnlineSettings(round_time=args.round_time, dropout=args.dropout,
                               heartbeat=min(DEFAULTS.heartbeat, args.dropout / 4),
-                              refine=not args.no_refine)
+                              refine=not args.no_refine, delivery=args.delivery)
     options: dict[str, Any] = {"score": args.cbba_score} if args.algorithm == "cbba" else {}
     if args.exchange:
         if args.algorithm not in ALGORITHMS:

@@ -18,6 +18,7 @@ import numpy as np
 
 from gaca_ros.wire.codec import DEFAULT_MAX_BYTES, CodecError, default_codec
 from gaca_ros.core.interface import AgentState
+from gaca_ros.core.online.delivery import Seen, Vouch
 from gaca_ros.core.online.robot import EpochSpec, Knowledge, RobotState, StartReport
 from gaca_ros.core.online.scenario import Task
 
@@ -118,14 +119,34 @@ def encode_state(state: RobotState) -> str:
             "number": spec.number, "proposer": spec.proposer, "tasks": list(spec.tasks),
             "roster": list(spec.roster)},
         "effective": None if state.effective is None else list(state.effective),
-        "reports": [{"robot": r.robot, "start": list(_point(r.start)), "kept": list(r.kept),
-                     "done": list(r.done)} for r in state.reports.values()],
+        "reports": [_encode_report(r) for r in state.reports.values()],
         "alloc": None if alloc is None else {
             "algorithm": alloc.algorithm, "sender": int(alloc.sender), "step": int(alloc.step),
             "z": alloc.z, "y": alloc.y, "s": alloc.s, "o": alloc.o, "done": bool(alloc.done),
             "payload": alloc.payload}}
+    if state.vouch is not None:
+        data["vouch"] = {"doing": state.vouch.doing,
+                         "heard": [{"robot": int(robot), "time": float(time)}
+                                   for robot, time in sorted(state.vouch.heard.items())]}
     codec = default_codec()
     return codec.encode_kind("fleet_state", data, _state_ctx(data))
+
+
+def _encode_report(report: StartReport) -> dict[str, Any]:
+    out: dict[str, Any] = {"robot": report.robot, "start": list(_point(report.start)),
+                           "kept": list(report.kept), "done": list(report.done)}
+    if report.seen or report.voids:  # at most once only
+        out["seen"] = [{"robot": int(robot), "time": float(seen.time), "doing": seen.doing}
+                       for robot, seen in sorted(report.seen.items())]
+        out["voids"] = [int(robot) for robot in report.voids]
+    return out
+
+
+def _decode_report(r: Mapping[str, Any]) -> StartReport:
+    seen = {item["robot"]: Seen(float(item["time"]), item["doing"])
+            for item in r.get("seen", ())}
+    return StartReport(r["robot"], _point(r["start"]), tuple(r["kept"]), tuple(r["done"]),
+                       MappingProxyType(seen), tuple(int(v) for v in r.get("voids", ())))
 
 
 def _state_ctx(data: Mapping[str, Any]) -> Any:
@@ -159,13 +180,15 @@ def decode_state(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> Ro
     e = d["epoch"]
     spec = None if e is None else EpochSpec(
         e["number"], e["proposer"], tuple(e["tasks"]), tuple(int(r) for r in e["roster"]))
-    reports = {r["robot"]: StartReport(r["robot"], _point(r["start"]), tuple(r["kept"]),
-                                       tuple(r["done"])) for r in d["reports"]}
+    reports = {r["robot"]: _decode_report(r) for r in d["reports"]}
     a = d["alloc"]
     alloc = None if a is None else AgentState(
         algorithm=a["algorithm"], sender=a["sender"], step=a["step"], z=a["z"], y=a["y"],
         s=a["s"], o=a["o"], done=a["done"], payload=a["payload"])
     effective = None if d["effective"] is None else (int(d["effective"][0]),
                                                      int(d["effective"][1]))
+    v = d.get("vouch")
+    vouch = None if v is None else Vouch(v["doing"], MappingProxyType(
+        {item["robot"]: float(item["time"]) for item in v["heard"]}))
     return RobotState(d["sender"], float(d["time"]), _point(d["position"]), tuple(d["route"]),
-                      knowledge, spec, effective, MappingProxyType(reports), alloc)
+                      knowledge, spec, effective, MappingProxyType(reports), alloc, vouch)

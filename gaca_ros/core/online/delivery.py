@@ -179,9 +179,14 @@ class Ledger:
 class Report(Protocol):
     """What :func:`settle` reads of a start report (``robot.StartReport``)."""
 
-    robot: int
-    seen: Mapping[int, Seen]
-    voids: tuple[int, ...]
+    @property
+    def robot(self) -> int: ...
+
+    @property
+    def seen(self) -> Mapping[int, Seen]: ...
+
+    @property
+    def voids(self) -> tuple[int, ...]: ...
 
 
 def settle(roster: Sequence[int], reports: Iterable[Report]) -> tuple[dict[str, int],
@@ -205,3 +210,16 @@ def in_doubt(roster: Sequence[int], seen: Iterable[Mapping[int, Seen]]) -> dict[
                 freshest[robot] = state
     return {state.doing: robot for robot, state in sorted(freshest.items())
             if state.doing is not None}
+
+
+def waiting_line(event: Mapping[str, object]) -> str:
+    """A ``waiting`` event as one log line saying why."""
+    reason = event.get("reason")
+    if reason == "quorum":
+        return (f"at task {event['task']}, waiting for a quorum to vouch for it "
+                f"({event['vouchers']} of {event['needed']}): a partition, or peers not heard")
+    if reason == "no_quorum":
+        return (f"hears {event['heard']} robots, fewer than the quorum of {event['needed']}: "
+                "takes no new task until the partition heals")
+    return (f"task {event['task']} in doubt: robot {event['robot']}, outside the roster, was "
+            "last seen at it; it waits until that robot is heard again")

@@ -347,7 +347,9 @@ class OnlineRobot:
         the first dropout expiry."""
         busy = self.phase != "idle" or self._rounds <= self.settings.discovery_rounds \
             or (self._ledger is not None and (self._ledger.owed or self.holding is not None))
-        if busy or self._needs_epoch(self._alive(now, announce=False)):
+        alive = self._alive(now, announce=False)
+        if busy or (self._needs_epoch(alive) and (self._ledger is None
+                                                  or self._ledger.may_propose(alive))):
             return self._next_round(now)
         due = self._last_sent + self.settings.heartbeat
         expiries = [t + self.settings.dropout for r, t in self._heard.items()

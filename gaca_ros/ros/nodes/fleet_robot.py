@@ -30,6 +30,7 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from gaca_ros.wire.codec import CodecError
+from gaca_ros.core.online.delivery import waiting_line
 from gaca_ros.core.online.robot import OnlineRobot, OnlineSettings, RobotState
 from gaca_ros.core.online.scenario import Task
 from gaca_ros.ros.nodes import startup
@@ -95,7 +96,12 @@ class FleetRobotNode(Node):
         self.settings = OnlineSettings(round_time=p.round_time, dropout=p.dropout_timeout,
                                        heartbeat=p.heartbeat,
                                        discovery_rounds=p.discovery_rounds,
-                                       tolerance=p.goal_tolerance, reallocate=p.reallocate)
+                                       tolerance=p.goal_tolerance, reallocate=p.reallocate,
+                                       delivery=p.delivery, fleet_size=p.fleet_size)
+        if p.delivery == "at_most_once" and p.fleet_size < 1:
+            raise ValueError("fleet_size: set it to the robots of the fleet (delivery "
+                             "at_most_once counts a quorum of them), or delivery to "
+                             "at_least_once")
         pose_type, self._read_pose = pose_reader(p.pose_type)
         self.robot: OnlineRobot | None = None  # created at the first pose
         self.gate = RoundGate(p.round_timeout)
@@ -161,9 +167,10 @@ class FleetRobotNode(Node):
             for kind, item in self._pending:
                 self._apply(kind, item, now)
             self._pending.clear()
-        before = len(self.robot.route())
+        before = (len(self.robot.route()), self.robot.holding)
         self.robot.pose(point, now)
-        if len(self.robot.route()) != before:  # a task done: told at once, between rounds
+        if (len(self.robot.route()), self.robot.holding) != before:
+            # a task done, or reached and waiting for a quorum: told at once, between rounds
             self._publish(self.robot.announce(now))
         self._after(now)
 
@@ -315,6 +322,9 @@ class FleetRobotNode(Node):
                     f"robot {self.robot_id}: silent for {event['seconds']:.1f} s of ROS time, "
                     "past the dropout timeout (stopped or hung): its tasks are someone else's "
                     "now; rejoining the fleet")
+            elif event["event"] == "waiting":
+                self.get_logger().warning(f"robot {self.robot_id}: {waiting_line(event)}",
+                                          throttle_duration_sec=LOG_THROTTLE)
             elif event["event"] == "robot_lost":
                 self.get_logger().warning(f"robot {self.robot_id}: robot {event['robot']} "
                                           "lost; its tasks go back to the fleet")

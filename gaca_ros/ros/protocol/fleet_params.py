@@ -43,6 +43,12 @@ FLEET_ROBOT: tuple[Param, ...] = table("fleet_robot", {
                             "propose an epoch.", (0, INT_MAX)),
     "reallocate": Doc("Re-allocate every open task each epoch (false: keep routes, allocate "
                       "only what nobody holds)."),
+    "delivery": Doc("at_most_once (a task is never done twice; under a partition a task may "
+                    "wait, its status saying why) or at_least_once (no task waits on a silent "
+                    "robot; a partition may have one done twice); the same on every robot "
+                    "(docs/delivery.md)."),
+    "fleet_size": Doc("Robots of the whole fleet, whose majority is at_most_once's quorum; "
+                      "required with at_most_once.", (0, INT_MAX)),
     "max_message_bytes": _LIMITS["max_message_bytes"],
     "keystore": Doc("Keystore directory (gaca keystore create): seal states as robot/<id> "
                     "(a MAC per robot on the roster), take only states sealed by the robot "

@@ -91,7 +91,8 @@ class FleetModeConfig:
     ``deadline``: scenario seconds after which the run ends undone (None: derived from
     the scenario). ``timeout``: wall seconds for the whole run (None: none).
     ``settings``: the online rules (round time, dropout, heartbeat, discovery, tolerance,
-    re-allocation), as ``gaca online`` takes them. ``wall``: wall-clock margins.
+    re-allocation, delivery: at most once by default), as ``gaca online`` takes them.
+    ``wall``: wall-clock margins.
     ``cancels``: (task, scenario time) the feeder cancels. ``feeder_restart``: seconds after
     which the supervisor restarts a feeder that was SIGKILLed (None: a dead feeder fails
     the run). ``isolation`` and ``run_dir`` as for
@@ -107,7 +108,8 @@ class FleetModeConfig:
     record: bool = False
     deadline: float | None = None
     timeout: float | None = None
-    settings: OnlineSettings = field(default_factory=OnlineSettings)
+    settings: OnlineSettings = field(
+        default_factory=lambda: OnlineSettings(delivery="at_most_once"))
     wall: WallTiming = field(default_factory=WallTiming)
     cancels: tuple[tuple[str, float], ...] = ()
     feeder_restart: float | None = None
@@ -173,7 +175,10 @@ def fleet_specs(scenario_path: Path, directory: Path, config: FleetModeConfig,
     robot = {"algorithm": config.algorithm, "exchange": config.exchange,
              "goal_tolerance": config.settings.tolerance,
              "discovery_rounds": config.settings.discovery_rounds,
-             "reallocate": config.settings.reallocate, **timing, **keystore}
+             "reallocate": config.settings.reallocate,
+             "delivery": config.settings.delivery,
+             "fleet_size": config.settings.fleet_size or len(scenario.robots)
+             + len(scenario.joins), **timing, **keystore}
     sim = {"scenario_file": str(scenario_path), "time_scale": float(scale),
            "run_dir": str(directory), "robot_parameters": json.dumps(robot),
            "robots_per_process": config.robots_per_process,
