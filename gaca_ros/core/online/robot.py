@@ -219,8 +219,9 @@ class OnlineRobot:
         while self._route:
             head = self._route[0]
             goal = self._tasks[head].position
-            if math.dist(goal, self.position) > self.settings.tolerance \
-                    or self._unvouched(head, now):
+            reached = math.dist(goal, self.position) <= self.settings.tolerance
+            # at most once: a task reached stays reached while its quorum is awaited
+            if not (reached or self.holding == head) or self._unvouched(head, now):
                 return
             self._done[head] = self.robot_id
             self._changed()
