@@ -55,7 +55,8 @@ def test_at_least_once_no_task_waits_on_a_silent_group_beyond_the_dropout(n, see
                                                                          direction, data):
     """A minority the others cannot hear, for longer than the dropout: every task one of
     them held is done or given to a robot outside it by an epoch begun within the dropout
-    (plus two rounds to notice and propose) after the cut."""
+    after the cut (plus a heartbeat: the rounds to notice, propose and, when two robots
+    propose at once, supersede)."""
     scenario = random_scenario(n, seed=seed, tasks_per_robot=(2, 3))
     ids = [robot for robot, _ in scenario.robots]
     group = frozenset(data.draw(st.sets(st.sampled_from(ids), min_size=1,
@@ -70,7 +71,7 @@ def test_at_least_once_no_task_waits_on_a_silent_group_beyond_the_dropout(n, see
             owner[event["task"]] = event["robot"]
         elif event["event"] == "done":
             done.setdefault(event["task"], event["time"])
-    bound = start + DROPOUT + 2 * OnlineSettings().round_time
+    bound = start + DROPOUT + OnlineSettings().heartbeat  # a few rounds to agree on it
     held = [task for task, robot in owner.items() if robot in group
             and done.get(task, math.inf) > bound]
     for task in held:
