@@ -134,6 +134,63 @@ def test_a_signed_fleet_robot_takes_only_sealed_states_and_signed_tasks(ros_cont
         insecure.destroy_node()
 
 
+def test_a_fleet_robot_without_keys_drops_a_flood_under_one_id_and_says_so(ros_context):
+    """Before: without a keystore a fleet robot took every forged state a flood sent under
+    robot 2's id, spent its time on them and said nothing (the drop counter and the flood
+    warning were the experiment robot's only). Now it takes no more states per claimed
+    sender than an honest robot sends, counts the rest as ``rate`` drops (its status) and
+    says it is flooded."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+
+    from gaca_ros.core.online.robot import OnlineRobot
+    from gaca_ros.ros.nodes.fleet_robot import FleetRobotNode
+    from gaca_ros.wire import fleet as wire
+
+    class Spy:
+        def __init__(self, inner: Any) -> None:
+            self.inner, self.lines = inner, []
+
+        def warning(self, text: str, **_: Any) -> None:
+            self.lines.append(text)
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self.inner, name)
+
+    node = FleetRobotNode(0, context=ros_context,
+                          parameter_overrides=[Parameter("fleet_size", value=3)])
+    spy = Spy(node.get_logger())
+    node.get_logger = lambda: spy
+    try:
+        pose = PoseStamped()
+        pose.header.frame_id = "map"
+        node._on_pose(pose)
+        forged = wire.encode_state(OnlineRobot(2, (1.0, 1.0)).tick(0.0))
+        for _ in range(1000):
+            node._on_state(String(data=forged))
+        status = node.status()
+        assert status.dropped["rate"] >= 1000 - 3 * 160  # 160 a second are taken
+        assert any("flooded" in line for line in spy.lines)
+        rounds = node.robot.rounds
+        node._tick(node._now())
+        assert node.robot.rounds == rounds + 1  # it keeps running
+    finally:
+        node.destroy_node()
+
+
+def test_a_sender_budget_takes_an_honest_robot_s_pace_and_refuses_a_flood():
+    from gaca_ros.ros.protocol.rejects import SenderBudget
+
+    budget = SenderBudget(per_second=160)
+    honest = [budget.admit(1, k * 0.05) for k in range(200)]  # one state a round, 10 s
+    assert all(honest)
+    flood = [budget.admit(2, 3.0 + k * 1e-4) for k in range(1000)]  # 1000 in 0.1 s
+    assert sum(flood) == 160 and budget.admit(2, 4.01)  # the next second takes again
+    with pytest.raises(ValueError, match="per_second"):
+        SenderBudget(0)
+
+
 STATIC = {"name": "static", "speed": 1.0,
           "robots": [{"id": i, "start": s} for i, s in enumerate(
               [[0, 0], [12, 0], [6, 10], [0, 12]])],

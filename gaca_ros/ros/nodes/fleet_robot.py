@@ -17,6 +17,7 @@ it answers. A bad message is logged (throttled), counted and dropped.
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter, deque
 from functools import lru_cache
 from typing import Any, Sequence
@@ -43,7 +44,7 @@ from gaca_ros.ros.nodes.poses import pose_reader, pose_stamped, route_markers, r
 from gaca_ros.ros.nodes.diagnostics import publish_status
 from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.ros.runtime import spin_until_shutdown, start_process
-from gaca_ros.ros.protocol.rejects import warn_if_insecure
+from gaca_ros.ros.protocol.rejects import FloodMeter, SenderBudget, warn_if_insecure
 from gaca_ros.wire.trust import Trust, TrustError, robot_identity
 
 #: Fleet size the state topic's history is sized for (``qos.state``: four states per
@@ -57,6 +58,9 @@ ECHO_MEMORY = 16
 #: Seconds of ROS time between two publications of an unchanged route (its first pose,
 #: the robot's, moves).
 PATH_PERIOD = 1.0
+#: States a robot takes per claimed sender and round time (honest: one a round, one per task
+#: done, and a backlog a stalled receiver takes at once; the history holds 4 per robot).
+STATES_PER_ROUND = 8
 #: Event kind -> task status it announces.
 _STATUS_OF = {"assigned": "assigned", "started": "active", "done": "done"}
 
@@ -115,6 +119,8 @@ class FleetRobotNode(Node):
         self._shown_at = -math.inf
         self._goal_shown: tuple[float, float] | None | bool = False
         self.dropped: Counter[str] = Counter()
+        self._flood = FloodMeter()
+        self._budget = SenderBudget(STATES_PER_ROUND / p.round_time)
         self.sent = 0
         self.received = 0
 
@@ -243,6 +249,9 @@ class FleetRobotNode(Node):
             return
         if self.robot is None:
             return  # not in the fleet yet: the first states after the first pose will do
+        if not self._budget.admit(state.sender, self._now()):
+            self._drop("rate")  # faster than any honest robot: a forger under its id
+            return
         self.gate.offer(state, self._now())
         self._step(self._now())  # a round may be complete: go on without a timer wait
 
@@ -354,9 +363,15 @@ class FleetRobotNode(Node):
             task_id, status, robot, epoch, max(0.0, now), self.robot_id))))
 
     def _reject(self, kind: str, exc: CodecError | TrustError) -> None:
-        self.dropped[exc.reason] += 1
+        self._drop(exc.reason)
         self.get_logger().warning(f"dropped a {kind} message ({exc})",
                                   throttle_duration_sec=LOG_THROTTLE)
+
+    def _drop(self, reason: str) -> None:
+        """Count a dropped message; a hundred in a few seconds: say the robot is flooded."""
+        self.dropped[reason] += 1
+        if (flooded := self._flood.dropped(reason, time.monotonic())) is not None:
+            self.get_logger().warning(f"robot {self.robot_id}: {flooded}")
 
 
 def requested_mode(args: Sequence[str] | None = None) -> tuple[str, list[int]]:

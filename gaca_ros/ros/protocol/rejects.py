@@ -6,11 +6,14 @@ throttled, per node and per message kind: one line per ``LOG_THROTTLE`` seconds 
 kind, so that a flood of bad worlds does not hide the one forged state that follows. The
 line goes to the node's own logger, so it carries the node's name. A node that will take
 any message because it has no keystore says so once, at start (:func:`warn_if_insecure`);
-one that drops messages by the hundred says it is flooded (:class:`FloodMeter`).
+one that drops messages by the hundred says it is flooded (:class:`FloodMeter`), and one
+that takes states faster than any honest robot sends them drops the excess
+(:class:`SenderBudget`), which a fleet without a keystore cannot otherwise notice.
 """
 
 from __future__ import annotations
 
+import math
 import time
 import weakref
 from collections import Counter
@@ -72,3 +75,24 @@ class FloodMeter:
         causes = ", ".join(f"{n} {r}" for r, n in self._count.most_common())
         return (f"flooded: {total} messages dropped in {now - self._since:.1f} s ({causes}); "
                 "honest states may be lost with them (docs/trust.md, floods)")
+
+
+class SenderBudget:
+    """States a fleet robot takes per claimed sender: at most ``per_second`` in each second
+    of ROS time. An honest robot sends one state a round and one per task done, so a budget
+    of a few states a round is never reached by one; a forger writing under a robot's id is
+    (without a keystore nothing else tells its states from that robot's), and its excess
+    is dropped before the online robot spends time on it."""
+
+    def __init__(self, per_second: float) -> None:
+        if not per_second > 0:
+            raise ValueError(f"per_second must be positive, got {per_second!r}")
+        self.per_second = per_second
+        self._window: dict[int, tuple[float, int]] = {}  # sender -> (window start, taken)
+
+    def admit(self, sender: int, now: float) -> bool:
+        start, taken = self._window.get(sender, (-math.inf, 0))
+        if not now - 1.0 < start <= now:  # a new second (or the clock went back)
+            start, taken = now, 0
+        self._window[sender] = (start, taken + 1)
+        return taken < self.per_second
