@@ -82,17 +82,23 @@ def test_at_least_once_no_task_waits_on_a_silent_group_beyond_the_dropout(n, see
     assert summarize(run)["lost"] == []
 
 
+def _both_ways(scenario, cut: Cut, *, twice_at_least_once: int):
+    """The run at least once does ``twice_at_least_once`` tasks twice; at most once none,
+    and all of them: its run, for the rest of the test."""
+    at_least_once = run_online(scenario, network=Network(cuts=(cut,)))
+    assert summarize(at_least_once)["duplicated"] == twice_at_least_once
+    run = run_online(scenario, settings=AT_MOST_ONCE, network=Network(cuts=(cut,)))
+    figures = summarize(run)
+    assert figures["duplicated"] == 0 and figures["lost"] == []
+    return run
+
+
 def test_a_robot_that_talks_but_is_not_heard_no_longer_doubles_its_task():
     """Before (docs/fleet_mode.md, known limits): robot 0 heard nobody's word that it had
     been dropped, drove on and did a task its peers had given away. At least once still
     does (counted); at most once makes it wait at the task until it is heard again."""
-    scenario = random_scenario(5, seed=1)
-    network = Network(cuts=(Cut(5.0, 25.0, frozenset({0}), "out"),))
-    assert summarize(run_online(scenario, network=network))["duplicated"] == 1
-    run = run_online(scenario, settings=AT_MOST_ONCE,
-                     network=Network(cuts=(Cut(5.0, 25.0, frozenset({0}), "out"),)))
-    figures = summarize(run)
-    assert figures["duplicated"] == 0 and figures["lost"] == []
+    run = _both_ways(random_scenario(5, seed=1), Cut(5.0, 25.0, frozenset({0}), "out"),
+                     twice_at_least_once=1)
     waits = [e for e in run.events if e["event"] == "waiting"]
     assert any(e["reason"] == "quorum" and e["robot"] == 0 for e in waits)
     done_by_0 = [e["time"] for e in run.events if e["event"] == "done" and e["robot"] == 0]
@@ -102,13 +108,8 @@ def test_a_robot_that_talks_but_is_not_heard_no_longer_doubles_its_task():
 def test_a_robot_cut_off_both_ways_takes_nothing_new_under_at_most_once():
     """At least once, robot 0 alone proposes epochs of one and gives itself every open task
     (two done twice here); at most once it lacks a quorum, says so and takes nothing."""
-    scenario = random_scenario(5, seed=1, tasks_per_robot=(3, 5), horizon=20)
-    cut = Network(cuts=(Cut(3.0, 20.0, frozenset({0}), "both"),))
-    assert summarize(run_online(scenario, network=cut))["duplicated"] == 2
-    run = run_online(scenario, settings=AT_MOST_ONCE,
-                     network=Network(cuts=(Cut(3.0, 20.0, frozenset({0}), "both"),)))
-    figures = summarize(run)
-    assert figures["duplicated"] == 0 and figures["lost"] == []
+    run = _both_ways(random_scenario(5, seed=1, tasks_per_robot=(3, 5), horizon=20),
+                     Cut(3.0, 20.0, frozenset({0}), "both"), twice_at_least_once=2)
     assert all(0 not in e["robots"] for e in run.events
                if e["event"] == "epoch" and 3.0 + DROPOUT < e["time"] < 20.0)
     assert any(e["event"] == "waiting" and e["reason"] == "no_quorum" and e["robot"] == 0
