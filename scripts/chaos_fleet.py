@@ -1,0 +1,215 @@
+#!/usr/bin/env python3
+"""A simulated shift of a fleet under faults: what each delivery semantics does (issue 23).
+
+``--robots`` robot processes (one each) run ``gaca fleet``'s fleet in its private network
+namespace, with tasks streaming in over a shift of ``--shift`` simulated seconds, time-scaled
+so that the run takes about ``--minutes`` wall minutes. While it runs, at random wall times
+in the first 75 % of the shift, the script SIGKILLs robot processes and restarts them
+``--down`` wall seconds later (same id, same parameters, no memory), SIGSTOPs others for
+``--down`` seconds, and puts ``tc netem`` loss and delay on the namespace's loopback (the only
+interface there: DDS traffic never leaves the machine) for a while. Then it prints the faults
+injected and, per ``--delivery``, the outcomes: tasks done, done twice, never done, and the
+waiting events by reason. Prints figures, asserts nothing; needs root (namespaces, tc).
+
+    .venv/bin/python scripts/chaos_fleet.py --minutes 3 --delivery at_most_once
+
+Not injected (yet): one-way and two-way partitions of single robots and minorities. Every
+robot process shares the namespace's one loopback, so a cut needs a per-robot network
+identity (a namespace per robot on a bridge, ``netns.Lan``) and the fleet sim would have to
+start its robots there; the in-process simulator covers partitions (test/test_delivery.py).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from gaca_ros.core.online import OnlineSettings, random_scenario, summarize  # noqa: E402
+from gaca_ros.core.online.delivery import DELIVERIES  # noqa: E402
+
+
+@dataclass(order=True)
+class Fault:
+    """One fault: at wall second ``at`` of the run, ``kind`` on ``robot`` for ``down`` s."""
+
+    at: float
+    kind: str  # kill (then restart), stop (then continue), netem (loss and delay on lo)
+    robot: int
+    down: float
+    done: bool = field(default=False, compare=False)
+
+
+def plan(rng: random.Random, robots: int, wall: float, *, kills: int, stops: int,
+         netems: int, down: float) -> list[Fault]:
+    """Fault times uniform in [10 %, 75 %] of the run; robots at random."""
+    faults = [Fault(rng.uniform(0.1, 0.75) * wall, kind, rng.randrange(robots), down)
+              for kind, count in (("kill", kills), ("stop", stops), ("netem", netems))
+              for _ in range(count)]
+    return sorted(faults)
+
+
+class Chaos:
+    """The run's monitor (called about 10 times a second): injects the planned faults."""
+
+    def __init__(self, faults: list[Fault], netem: str) -> None:
+        self.faults, self.netem = faults, netem
+        self.started = time.monotonic()
+        self.undo: list[tuple[float, str, Any]] = []  # (wall second, fault kind, action)
+        self.restarted: list[subprocess.Popen] = []
+        self.log: list[str] = []
+        self._net: str | None = None  # /proc/<sim pid>/ns/net
+
+    def __call__(self, live: Sequence[Any], directory: Path) -> None:
+        now = time.monotonic() - self.started
+        if self._net is None:
+            sim = [p for p in live if p.spec.label == "fleet_sim"]
+            if not sim:
+                return
+            self._net = f"/proc/{sim[0].popen.pid}/ns/net"
+        robots_file = directory / "robots.json"
+        if not robots_file.exists():
+            return
+        pids = {int(label.split("_")[1]): pid
+                for label, pid in json.loads(robots_file.read_text()).items()}
+        for undo in [u for u in self.undo if u[0] <= now]:
+            self.undo.remove(undo)
+            undo[2]()
+        for fault in self.faults:
+            if fault.done or fault.at > now:
+                continue
+            fault.done = True
+            pid = pids.get(fault.robot)
+            if fault.kind == "netem":
+                self._tc("add", self.netem)
+                self.undo.append((now + fault.down, "netem", lambda: self._tc("del", "")))
+            elif pid is not None and fault.kind == "stop":
+                os.kill(pid, signal.SIGSTOP)
+                self.undo.append((now + fault.down, "stop",
+                                  lambda p=pid: os.kill(p, signal.SIGCONT)))
+            elif pid is not None and fault.kind == "kill":
+                argv, env = self._command(pid)
+                os.kill(pid, signal.SIGKILL)
+                self.undo.append((now + fault.down, "kill",
+                                  lambda a=argv, e=env: self._start(a, e)))
+            self.log.append(f"{now:7.1f} s  {fault.kind:<5} robot {fault.robot} for "
+                            f"{fault.down:.0f} s")
+
+    def _command(self, pid: int) -> tuple[list[str], dict[str, str]]:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().rstrip(b"\0").split(b"\0")
+        env = dict(item.split(b"=", 1) for item in
+                   Path(f"/proc/{pid}/environ").read_bytes().rstrip(b"\0").split(b"\0")
+                   if b"=" in item)
+        return ([a.decode() for a in argv],
+                {k.decode(): v.decode() for k, v in env.items()})
+
+    def _start(self, argv: list[str], env: dict[str, str]) -> None:
+        assert self._net is not None
+        self.restarted.append(subprocess.Popen(["nsenter", f"--net={self._net}", "--", *argv],
+                                               env=env, stdout=subprocess.DEVNULL,
+                                               stderr=subprocess.DEVNULL))
+
+    def _tc(self, verb: str, spec: str) -> None:
+        assert self._net is not None
+        subprocess.run(["nsenter", f"--net={self._net}", "--", "tc", "qdisc", verb, "dev",
+                        "lo", "root", *(["netem", *spec.split()] if spec else [])],
+                       check=False, capture_output=True)
+
+    def stop(self) -> None:
+        """Stop what this script started, and continue what it stopped."""
+        for _, kind, action in self.undo:
+            if kind != "kill":  # a restart still due is not made at teardown
+                try:
+                    action()
+                except OSError:
+                    pass
+        for proc in self.restarted:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for proc in self.restarted:
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def run_shift(args: argparse.Namespace, delivery: str, out: Path) -> dict[str, Any]:
+    from gaca_ros.ros.runner.fleet_mode import FleetModeConfig, run_fleet
+    from gaca_ros.ros.runner.fleet_report import observed_run
+
+    rng = random.Random(args.seed)
+    scenario = random_scenario(args.robots, seed=args.seed, first_share=0.2,
+                               tasks_per_robot=(args.tasks, args.tasks + 1),
+                               horizon=0.75 * args.shift)
+    path = out / f"{delivery}-scenario.json"
+    path.write_text(json.dumps(scenario.to_dict()), encoding="utf-8")
+    wall = args.minutes * 60.0
+    faults = plan(rng, args.robots, wall, kills=args.kills, stops=args.stops,
+                  netems=args.netems, down=args.down)
+    chaos = Chaos(faults, args.netem)
+    config = FleetModeConfig(time_scale=args.shift / wall, timeout=wall * 3,
+                             deadline=args.shift, settings=OnlineSettings(delivery=delivery))
+    try:
+        fleet = run_fleet(path, out / delivery, config, monitor=chaos, progress=sys.stderr)
+    finally:
+        chaos.stop()
+    run = observed_run(scenario, fleet.observed, "gaca")
+    figures = summarize(run)
+    waits = Counter(e.get("reason", "?") for e in run.events if e["event"] == "waiting")
+    noticed = Counter(e["event"] for e in run.events if e["event"] in ("robot_lost", "silent"))
+    return {"delivery": delivery, "faults": chaos.log, "tasks": figures["tasks"],
+            "done": figures["done"], "twice": figures["duplicated"],
+            "undone": len(figures["lost"]), "waiting": dict(waits), "noticed": dict(noticed),
+            "wall": round(fleet.seconds, 1), "scale": round(args.shift / wall, 2),
+            "load": os.getloadavg()[0]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--robots", type=int, default=10)
+    p.add_argument("--shift", type=float, default=1800.0, help="simulated seconds")
+    p.add_argument("--minutes", type=float, default=10.0, help="wall minutes of the run")
+    p.add_argument("--tasks", type=int, default=6, help="tasks per robot over the shift")
+    p.add_argument("--delivery", choices=(*DELIVERIES, "both"), default="both")
+    p.add_argument("--kills", type=int, default=3)
+    p.add_argument("--stops", type=int, default=3)
+    p.add_argument("--netems", type=int, default=2)
+    p.add_argument("--down", type=float, default=6.0, help="wall seconds a fault lasts")
+    p.add_argument("--netem", default="loss 10% delay 20ms 10ms",
+                   help="tc netem arguments on the namespace's loopback")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=None, help="keep the runs here")
+    args = p.parse_args(argv)
+    out = args.out or Path(tempfile.mkdtemp(prefix="gaca-chaos-"))
+    out.mkdir(parents=True, exist_ok=True)
+    semantics = DELIVERIES if args.delivery == "both" else (args.delivery,)
+    rows = [run_shift(args, delivery, out) for delivery in semantics]
+    for row in rows:
+        print(f"\n{row['delivery']}: {len(row['faults'])} faults, shift {args.shift:.0f} s "
+              f"at x{row['scale']} in {row['wall']} s wall (load {row['load']:.1f})")
+        for line in row["faults"]:
+            print("  " + line)
+    print(f"\n{'delivery':<14} {'tasks':>5} {'done':>5} {'twice':>5} {'undone':>6}  "
+          "waiting events; robots lost / silent")
+    for row in rows:
+        print(f"{row['delivery']:<14} {row['tasks']:>5} {row['done']:>5} {row['twice']:>5} "
+              f"{row['undone']:>6}  {row['waiting']}; {row['noticed']}")
+    print(f"runs in {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
