@@ -1,6 +1,7 @@
 """The robot in fleet mode: a thin adapter around one :class:`OnlineRobot`.
 
-``ros2 run gaca_ros fleet_robot --ros-args -r __ns:=/robot_3 -p robot_id:=3``.
+``ros2 run gaca_ros fleet_robot --ros-args -r __ns:=/robot_3 -p robot_id:=3 -p
+fleet_size:=6`` (the robots of the whole fleet: at most once counts a quorum of them).
 Following Nav2's multi-robot convention the robot lives in its namespace and uses relative
 names for its own topics (``pose`` in; ``gaca/route``, ``gaca/next_goal``, ``gaca/markers``
 out, frame ``map``) and the absolute fleet-wide topics of :mod:`gaca_ros.ros.protocol.topics` for
