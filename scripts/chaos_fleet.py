@@ -69,7 +69,7 @@ class Chaos:
         self.faults, self.netem = faults, netem
         self.started = time.monotonic()
         self.undo: list[tuple[float, str, Any]] = []  # (wall second, fault kind, action)
-        self.restarted: list[subprocess.Popen] = []
+        self.restarted: dict[int, subprocess.Popen] = {}  # robot -> its restarted process
         self.log: list[str] = []
         self._net: str | None = None  # /proc/<sim pid>/ns/net
 
@@ -85,6 +85,7 @@ class Chaos:
             return
         pids = {int(label.split("_")[1]): pid
                 for label, pid in json.loads(robots_file.read_text()).items()}
+        pids.update({robot: proc.pid for robot, proc in self.restarted.items()})
         for undo in [u for u in self.undo if u[0] <= now]:
             self.undo.remove(undo)
             undo[2]()
@@ -104,9 +105,9 @@ class Chaos:
                 argv, env = self._command(pid)
                 os.kill(pid, signal.SIGKILL)
                 self.undo.append((now + fault.down, "kill",
-                                  lambda a=argv, e=env: self._start(a, e)))
-            self.log.append(f"{now:7.1f} s  {fault.kind:<5} robot {fault.robot} for "
-                            f"{fault.down:.0f} s")
+                                  lambda r=fault.robot, a=argv, e=env: self._start(r, a, e)))
+            what = "loopback" if fault.kind == "netem" else f"robot {fault.robot}"
+            self.log.append(f"{now:7.1f} s  {fault.kind:<5} {what} for {fault.down:.0f} s")
 
     def _command(self, pid: int) -> tuple[list[str], dict[str, str]]:
         argv = Path(f"/proc/{pid}/cmdline").read_bytes().rstrip(b"\0").split(b"\0")
@@ -116,11 +117,11 @@ class Chaos:
         return ([a.decode() for a in argv],
                 {k.decode(): v.decode() for k, v in env.items()})
 
-    def _start(self, argv: list[str], env: dict[str, str]) -> None:
+    def _start(self, robot: int, argv: list[str], env: dict[str, str]) -> None:
         assert self._net is not None
-        self.restarted.append(subprocess.Popen(["nsenter", f"--net={self._net}", "--", *argv],
-                                               env=env, stdout=subprocess.DEVNULL,
-                                               stderr=subprocess.DEVNULL))
+        self.restarted[robot] = subprocess.Popen(["nsenter", f"--net={self._net}", "--", *argv],
+                                                 env=env, stdout=subprocess.DEVNULL,
+                                                 stderr=subprocess.DEVNULL)
 
     def _tc(self, verb: str, spec: str) -> None:
         assert self._net is not None
@@ -136,10 +137,10 @@ class Chaos:
                     action()
                 except OSError:
                     pass
-        for proc in self.restarted:
+        for proc in self.restarted.values():
             if proc.poll() is None:
                 proc.send_signal(signal.SIGINT)
-        for proc in self.restarted:
+        for proc in self.restarted.values():
             try:
                 proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
