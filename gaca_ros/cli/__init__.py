@@ -17,8 +17,8 @@ from gaca_ros.core.world import WorldError
 from gaca_ros.service import InputError
 
 #: Subcommand modules under gaca_ros.cli, in help order.
-SUBCOMMANDS = ("demo", "solve", "worlds", "experiment", "plot", "scenarios", "online",
-               "fleet", "keystore")
+SUBCOMMANDS = ("demo", "solve", "worlds", "maps", "experiment", "plot", "scenarios",
+               "online", "fleet", "keystore")
 
 
 class UsageError(Exception):

@@ -8,6 +8,7 @@ a 1000-world run is the same world in a 20-world run.
 from __future__ import annotations
 
 import re
+from pathlib import Path
 from typing import Iterator
 
 import numpy as np
@@ -31,6 +32,8 @@ _VARIETY_NAME = re.compile(r"variety-a(\d+)-t(\d+)-(\d+)")
 _HETERO_NAME = re.compile(r"hetero-(distance|time|makespan)-a(\d+)-(\d+)")
 #: Stream key of the heterogeneous fields, apart from the positions' (which are the paper's).
 _HETERO_KEY = 19
+#: Stream key of worlds placed on a map.
+_MAP_KEY = 20
 
 
 def _rng(seed: int, *key: int) -> np.random.Generator:
@@ -140,6 +143,31 @@ def hetero_worlds(per_size: int, *, sizes: tuple[int, ...] = HETERO_SIZES,
             for k in range(per_size):
                 yield hetero_world(n_agents, objective, seed=seed, index=k,
                                    name=f"hetero-{objective}-a{n_agents}-{k:04d}")
+
+
+def map_world(map_file: str | Path, n_agents: int, n_tasks: int | None = None, *,
+              inflation_radius: float = 0.0, seed: int = 0, index: int = 0,
+              name: str | None = None) -> World:
+    """One world placed on a map: robots and tasks in distinct free cells of its largest
+    connected free region (``GridCosts.free_points``), so every task is reachable; tasks
+    uniform in ``[2 * n_agents, 4 * n_agents]`` when ``n_tasks`` is None, as the paper's.
+    The world carries the map (its costs are map distances)."""
+    from gaca_ros.core.maps import map_cost_model
+
+    if n_agents < 1 or (n_tasks is not None and n_tasks < 0) or seed < 0 or index < 0:
+        raise ValueError("n_agents must be at least 1; n_tasks, seed and index at least 0")
+    rng = _rng(seed, n_agents, int(n_tasks is None), n_tasks or 0, index, _MAP_KEY)
+    if n_tasks is None:
+        n_tasks = int(rng.integers(2 * n_agents, 4 * n_agents + 1))
+    path = Path(map_file).resolve()
+    model = map_cost_model(path, inflation_radius)
+    points = model.free_points(n_agents + n_tasks, int(rng.integers(2**31)))
+    label = name or f"map-{path.stem}-a{n_agents}-t{n_tasks}-s{seed}-{index}"
+    data = {"name": label, "agents": points[:n_agents].tolist(),
+            "tasks": points[n_agents:].tolist(), "map": str(path)}
+    if inflation_radius:
+        data["inflation_radius"] = inflation_radius
+    return world_from_dict(data)
 
 
 def protocol_worlds(protocol: str, *, per_size: int = 20, per_cell: int = 5,

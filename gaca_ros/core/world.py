@@ -7,8 +7,9 @@ A world file is JSON holding one world object or a list of them::
 
 Agents and tasks are points (2-D or 3-D, one dimension per world) or objects carrying a
 heterogeneous fleet's fields (speed, capabilities, capacity; requires, duration, window,
-priority); ``costs`` replaces straight lines by given travel distances. docs/heterogeneous.md
-is the contract. ``name``, ``comm`` and the rest are optional; unknown top-level keys are
+priority); ``costs`` replaces straight lines by given travel distances, and ``map`` (a Nav2
+map_server YAML, relative to the world file) with ``inflation_radius`` by distances through
+the building (docs/maps.md). docs/heterogeneous.md is the contract. ``name``, ``comm`` and the rest are optional; unknown top-level keys are
 kept so other tools can annotate worlds. Validation is strict because every other tool
 (solvers, robots, the oracle) trusts a :class:`World` blindly once it exists.
 """
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -38,6 +40,15 @@ TASK_FIELDS = ("requires", "duration", "window", "priority")
 
 class WorldError(ValueError):
     """A world description is malformed; the message names the world and the field."""
+
+
+@dataclass(frozen=True)
+class MapSource:
+    """The map a world's ``costs`` were computed on: the resolved YAML path and the
+    inflation radius (m). Kept so routes can be drawn and driven on the same grid."""
+
+    file: str
+    inflation_radius: float = 0.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,6 +80,7 @@ class World:
     window: np.ndarray = None  # type: ignore[assignment]
     priority: np.ndarray = None  # type: ignore[assignment]
     costs: np.ndarray | None = field(default=None, repr=False)
+    map: MapSource | None = None
 
     def __post_init__(self) -> None:
         n_a, n_t = len(self.agents), len(self.tasks)
@@ -138,9 +150,26 @@ class World:
             raise ValueError(f"expected {self.n_agents} routes, got {len(routes)}")
         return sum(self.route_cost(i, r) for i, r in enumerate(routes))
 
-    def to_dict(self) -> dict[str, Any]:
+    def cost_model(self) -> Any:
+        """The :class:`~gaca_ros.core.maps.CostModel` of this world: its map's grid (shared
+        per map and radius), its explicit matrix, or straight lines."""
+        from gaca_ros.core.maps import EuclideanCosts, MatrixCosts, map_cost_model
+
+        if self.map is not None:
+            return map_cost_model(self.map.file, self.map.inflation_radius)
+        if self.costs is not None:
+            return MatrixCosts(self.costs, self.n_agents)
+        return EuclideanCosts()
+
+    def to_dict(self, *, map_base: str | Path | None = None) -> dict[str, Any]:
         """The JSON form; round-trips through :func:`world_from_dict`. An entry whose fields
-        are all defaults stays a point, so a homogeneous world's form is unchanged."""
+        are all defaults stays a point, so a homogeneous world's form is unchanged.
+
+        A world costed on a map is written self-contained, with its ``costs`` matrix (what
+        crosses a process or the wire, where the map file may not be); with ``map_base``
+        (the folder the JSON goes to) it is written as its ``map`` reference instead,
+        relative to that folder, and the matrix is left out (a file carrying both is
+        refused)."""
         out: dict[str, Any] = dict(self._extra)
         out["name"] = self.name
         if self.objective != "distance":
@@ -151,7 +180,11 @@ class World:
             out["comm"] = [list(e) for e in self.comm]
         if self.side is not None:
             out["side"] = self.side
-        if self.costs is not None:
+        if self.map is not None and map_base is not None:
+            out["map"] = os.path.relpath(self.map.file, Path(map_base).resolve())
+            if self.map.inflation_radius:
+                out["inflation_radius"] = self.map.inflation_radius
+        elif self.costs is not None:
             out["costs"] = [[None if math.isinf(v) else v for v in row]
                             for row in self.costs.tolist()]
         return out
@@ -271,18 +304,25 @@ def _tasks(raw: list[Any], where: str) -> dict[str, Any]:
 
 def _costs(raw: Any, n_agents: int, n_tasks: int, where: str) -> np.ndarray:
     """The explicit travel-distance matrix: ``n_agents + n_tasks`` rows of ``n_tasks``
-    non-negative numbers or ``null`` (unreachable, kept as ``inf``); a task to itself is 0."""
+    non-negative numbers or ``null`` (unreachable, kept as ``inf``); a task to itself is 0.
+    An array (a map's matrix, an epoch's) is checked whole rather than entry by entry."""
     rows = n_agents + n_tasks
-    if not isinstance(raw, (list, tuple)) or len(raw) != rows:
+    if isinstance(raw, np.ndarray):
+        out = raw.astype(float)
+        if out.shape != (rows, n_tasks) or np.isnan(out).any() or (out < 0).any():
+            raise WorldError(f"{where}: field 'costs' must be {rows} x {n_tasks} numbers "
+                             ">= 0 (inf = unreachable)")
+    elif not isinstance(raw, (list, tuple)) or len(raw) != rows:
         raise WorldError(f"{where}: field 'costs' must be a list of {rows} rows (the agents "
                          f"then the tasks)")
-    out = np.empty((rows, n_tasks))
-    for r, row in enumerate(raw):
-        if not isinstance(row, (list, tuple)) or len(row) != n_tasks:
-            raise WorldError(f"{where}: field 'costs[{r}]' must hold {n_tasks} entries")
-        for c, value in enumerate(row):
-            got = _number(value, where, f"costs[{r}][{c}]", low=0, allow_none=True)
-            out[r, c] = math.inf if got is None else got
+    else:
+        out = np.empty((rows, n_tasks))
+        for r, row in enumerate(raw):
+            if not isinstance(row, (list, tuple)) or len(row) != n_tasks:
+                raise WorldError(f"{where}: field 'costs[{r}]' must hold {n_tasks} entries")
+            for c, value in enumerate(row):
+                got = _number(value, where, f"costs[{r}][{c}]", low=0, allow_none=True)
+                out[r, c] = math.inf if got is None else got
     if n_tasks and np.any(np.diagonal(out[n_agents:]) != 0.0):
         j = int(np.flatnonzero(np.diagonal(out[n_agents:]) != 0.0)[0])
         raise WorldError(f"{where}: field 'costs[{n_agents + j}][{j}]' must be 0 (a task "
@@ -317,10 +357,12 @@ def make_world(
     name: str = "world",
     comm: Iterable[Sequence[int]] | None = None,
     side: float | None = None,
+    costs: np.ndarray | None = None,
     max_agents: int = DEFAULT_MAX_AGENTS,
     max_tasks: int = DEFAULT_MAX_TASKS,
 ) -> World:
-    """Build a validated :class:`World` from plain coordinates (lists or arrays)."""
+    """Build a validated :class:`World` from plain coordinates (lists or arrays); ``costs``
+    as the field of that name (e.g. a cost model's matrices stacked)."""
     points = np.asarray(agents, float)
     data: dict[str, Any] = {"name": name, "agents": points.tolist(),
                             "tasks": np.asarray(tasks, float).reshape(
@@ -329,6 +371,8 @@ def make_world(
         data["comm"] = [list(map(int, e)) for e in comm]
     if side is not None:
         data["side"] = side
+    if costs is not None:
+        data["costs"] = np.asarray(costs, dtype=float)
     return world_from_dict(data, max_agents=max_agents, max_tasks=max_tasks)
 
 
@@ -338,8 +382,11 @@ def world_from_dict(
     index: int = 0,
     max_agents: int = DEFAULT_MAX_AGENTS,
     max_tasks: int = DEFAULT_MAX_TASKS,
+    base_dir: str | Path | None = None,
 ) -> World:
-    """Validate one world object; ``index`` names it in errors when it has no name."""
+    """Validate one world object; ``index`` names it in errors when it has no name.
+    ``base_dir`` is the folder a ``map`` is relative to (the world file's; default the
+    working directory)."""
     if not isinstance(data, dict):
         raise WorldError(f"world #{index}: must be a JSON object")
     name = data.get("name", f"world-{index}")
@@ -375,23 +422,43 @@ def world_from_dict(
         raise WorldError(f"{where}: field 'side' must be a positive number")
     if data.get("costs") is not None:
         fields_["costs"] = _costs(data["costs"], n_agents, n_tasks, where)
+    if data.get("map") is not None or data.get("inflation_radius") is not None:
+        fields_.update(_map_costs(data, fields_, Path(base_dir or "."), where))
     for value in fields_.values():
         if isinstance(value, np.ndarray):
             value.setflags(write=False)
-    known = {"name", "agents", "tasks", "comm", "side", "objective", "costs"}
+    known = {"name", "agents", "tasks", "comm", "side", "objective", "costs", "map",
+             "inflation_radius"}
     extra = {k: v for k, v in data.items() if k not in known}
     return World(name=name, comm=comm, side=None if side is None else float(side),
                  _extra=extra, objective=objective, **fields_)
 
 
-def worlds_from_json(text: str, *, source: str = "<input>", **limits: int) -> list[World]:
+def _map_costs(data: dict[str, Any], fields_: dict[str, Any], base_dir: Path,
+               where: str) -> dict[str, Any]:
+    """``costs`` and ``map`` of a world that names a map (refusals become WorldError)."""
+    from gaca_ros.core.maps import MapError, world_costs
+
+    try:
+        costs = world_costs(data, fields_["agents"], fields_["tasks"], base_dir=base_dir,
+                            where=where)
+    except MapError as exc:
+        raise WorldError(str(exc)) from None
+    radius = float(data.get("inflation_radius") or 0.0)
+    return {"costs": costs,
+            "map": MapSource(str((base_dir / data["map"]).resolve()), radius)}
+
+
+def worlds_from_json(text: str, *, source: str = "<input>",
+                     base_dir: str | Path | None = None, **limits: int) -> list[World]:
     """Parse a JSON document holding one world or a list of worlds; all or nothing."""
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise WorldError(f"{source}: not valid JSON ({exc.msg} at line {exc.lineno})") from None
     items = data if isinstance(data, list) else [data]
-    worlds = [world_from_dict(item, index=i, **limits) for i, item in enumerate(items)]
+    worlds = [world_from_dict(item, index=i, base_dir=base_dir, **limits)
+              for i, item in enumerate(items)]
     names = [w.name for w in worlds]
     if len(set(names)) != len(names):
         dup = next(n for n in names if names.count(n) > 1)
@@ -406,9 +473,11 @@ def load_worlds(path: str | Path, **limits: int) -> list[World]:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise WorldError(f"{path}: cannot read ({exc.strerror})") from None
-    return worlds_from_json(text, source=str(path), **limits)
+    return worlds_from_json(text, source=str(path), base_dir=path.parent, **limits)
 
 
-def dump_worlds(worlds: Sequence[World]) -> str:
-    """Serialise worlds as a JSON list (one world per line, easy to diff)."""
-    return "[\n" + ",\n".join(json.dumps(w.to_dict()) for w in worlds) + "\n]\n"
+def dump_worlds(worlds: Sequence[World], *, map_base: str | Path | None = None) -> str:
+    """Serialise worlds as a JSON list (one world per line, easy to diff); ``map_base`` as
+    for :meth:`World.to_dict` (map worlds by reference, relative to that folder)."""
+    return "[\n" + ",\n".join(json.dumps(w.to_dict(map_base=map_base)) for w in worlds) \
+        + "\n]\n"

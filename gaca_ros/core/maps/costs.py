@@ -20,6 +20,7 @@ import yaml
 
 from gaca_ros.core.maps.grid import GridCosts, Point
 from gaca_ros.core.maps.mapfile import MapError, load_map
+from gaca_ros.core.world import World, make_world
 
 #: Maps (x inflation radii) kept loaded with their distance tables.
 MAP_CACHE = 4
@@ -40,6 +41,15 @@ class CostModel(Protocol):
         """Polyline from ``a`` to ``b`` (``None`` if unreachable)."""
         ...
 
+    def distance(self, a: Point, b: Point) -> float:
+        """Travel distance between two points (``inf`` if unreachable)."""
+        ...
+
+    def through(self, points: Sequence[Point]) -> list[Point]:
+        """The route through ``points`` as driven: legs that would cross an obstacle
+        replaced by their paths."""
+        ...
+
 
 class EuclideanCosts:
     """Straight lines: the paper's homogeneous distance problem, bit for bit ``World``'s."""
@@ -57,12 +67,18 @@ class EuclideanCosts:
     def path(self, a: Point, b: Point) -> list[Point] | None:
         return [a, b]
 
+    def distance(self, a: Point, b: Point) -> float:
+        return math.dist(a, b)
 
-class MatrixCosts:
+    def through(self, points: Sequence[Point]) -> list[Point]:
+        return [(float(x), float(y)) for x, y in points]
+
+
+class MatrixCosts(EuclideanCosts):
     """A given travel-distance matrix: rows the agents then the tasks, columns the tasks.
 
     It knows no geometry, so it serves only the points it was given for (counts checked)
-    and its paths are straight lines.
+    and its paths (and the distances of points between them) are straight lines.
     """
 
     kind = "matrix"
@@ -91,9 +107,6 @@ class MatrixCosts:
             raise MapError(f"costs: the matrix is for {self.n_agents} agents and {n_tasks} "
                            f"tasks, not {len(agents)} and {len(tasks)}")
         return self.costs[:self.n_agents], self.costs[self.n_agents:]
-
-    def path(self, a: Point, b: Point) -> list[Point] | None:
-        return [a, b]
 
 
 _loaded: OrderedDict[tuple[Any, ...], GridCosts] = OrderedDict()
@@ -152,6 +165,17 @@ def world_costs(data: Mapping[str, Any], agents: np.ndarray, tasks: np.ndarray, 
     except MapError as exc:
         raise MapError(f"{where}: {exc}") from None
     return np.vstack([to_tasks, between])
+
+
+def costed_world(model: CostModel, agents: Any, tasks: Any, *, name: str) -> World:
+    """A world of these points whose distances are ``model``'s; with straight lines it is
+    exactly :func:`make_world`'s (no ``costs`` field), so the paper's numbers stay."""
+    if type(model) is EuclideanCosts:
+        return make_world(agents, tasks, name=name)
+    points = np.asarray(agents, dtype=float).reshape(-1, 2)
+    targets = np.asarray(tasks, dtype=float).reshape(-1, 2)
+    to_tasks, between = model.matrices(points, targets)
+    return make_world(points, targets, name=name, costs=np.vstack([to_tasks, between]))
 
 
 def _stamp(path: Path) -> tuple[Any, ...]:

@@ -96,6 +96,7 @@ class GridCosts:
         self._slot: dict[int, int] = {}  # graph node -> row/column of the table
         self._table = np.empty((0, 0))  # cell units, grown by doubling; NaN = not known
         self._trees: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._regions: np.ndarray | None = None
         self.searches = 0
 
     def matrices(self, agents: np.ndarray, tasks: np.ndarray, *,
@@ -137,13 +138,55 @@ class GridCosts:
         line = [ends[0], *(self.grid.centre(int(r), int(c)) for r, c in cells[keep]), ends[1]]
         return [p for k, p in enumerate(line) if k == 0 or p != line[k - 1]]
 
+    def clear(self, a: Point, b: Point) -> bool:
+        """Whether the segment a-b lies in free cells (sampled every 1/16 cell, ends
+        included): a leg a robot may drive straight."""
+        ends = np.array([a, b], dtype=float)
+        steps = int(math.ceil(math.dist(a, b) / self.grid.resolution * 16)) + 1
+        share = np.linspace(0.0, 1.0, steps + 1)[:, None]
+        points = ends[0] + share * (ends[1] - ends[0])
+        cols = np.floor((points[:, 0] - self.grid.origin[0]) / self.grid.resolution)
+        rows = np.floor((points[:, 1] - self.grid.origin[1]) / self.grid.resolution)
+        inside = (rows >= 0) & (rows < self.grid.height) & (cols >= 0) & (cols < self.grid.width)
+        if not inside.all():
+            return False
+        return bool(self.free[rows.astype(np.intp), cols.astype(np.intp)].all())
+
+    def through(self, points: Sequence[Point]) -> list[Point]:
+        """A route's points with every leg that is not :meth:`clear` replaced by its grid
+        :meth:`path`; the route stops before a leg that cannot be driven at all.
+
+        What a robot publishes as its ``nav_msgs/Path`` and what the simulated fleet
+        drives: a route already through free cells comes back unchanged, without a search.
+        """
+        if not points:
+            return []
+        out = [(float(points[0][0]), float(points[0][1]))]
+        for a, b in zip(points, points[1:]):
+            b = (float(b[0]), float(b[1]))
+            if self.clear(a, b):
+                out.append(b)
+                continue
+            leg = self.path(a, b)
+            if leg is None:
+                break
+            out += leg[1:]
+        return [p for k, p in enumerate(out) if k == 0 or p != out[k - 1]]
+
+    def regions(self) -> np.ndarray:
+        """The connected free region of each free cell (graph node order), numbered from 0:
+        points in different regions cannot reach each other."""
+        if self._regions is None:
+            self._regions = connected_components(self._graph, directed=False)[1]
+        return self._regions
+
     def free_points(self, count: int, seed: int) -> np.ndarray:
         """``count`` distinct-cell points, seeded, in the largest connected free region.
 
         One region, so every robot reaches every task; uniform over its cells, then over
         the inside of each cell (never on a cell edge, where floor could round either way).
         """
-        _, label = connected_components(self._graph, directed=False)
+        label = self.regions()
         region = np.flatnonzero(label == np.argmax(np.bincount(label))) if label.size else label
         if count > region.size:
             raise MapError(f"map '{self.grid.name}': {count} points asked for, but its largest "

@@ -96,6 +96,22 @@ def make_grid(cells: Any, resolution: float, origin: tuple[float, float] = (0.0,
     return OccupancyGrid(cells=out, resolution=res, origin=(ox, oy), name=name)
 
 
+def grid_from_occupancy(width: int, height: int, resolution: float,
+                        position: tuple[float, float], orientation: tuple[float, ...],
+                        data: Any, name: str = "/map") -> OccupancyGrid:
+    """A grid from the fields of a ``nav_msgs/OccupancyGrid`` (``info.width``, ``height``,
+    ``resolution``, ``origin`` position x, y and quaternion x, y, z, w; ``data`` row-major
+    from the bottom row). A rotated origin is refused, as a rotated map file is."""
+    values = np.asarray(data, dtype=np.int16)
+    if width < 1 or height < 1 or values.size != width * height:
+        raise MapError(f"map '{name}': {values.size} cells do not fill {width} x {height}")
+    qx, qy, qz, qw = (float(v) for v in orientation)
+    if abs(qx) > 1e-9 or abs(qy) > 1e-9 or abs(qz) > 1e-9 or abs(abs(qw) - 1.0) > 1e-9:
+        raise MapError(f"map '{name}': the origin is rotated (quaternion {qx:g}, {qy:g}, "
+                       f"{qz:g}, {qw:g}); only an unrotated map is supported")
+    return make_grid(values.reshape(height, width), resolution, position, name=name)
+
+
 def classify(values: np.ndarray, *, negate: bool, occupied_thresh: float,
              free_thresh: float) -> np.ndarray:
     """Trinary cells (image row order) from 8-bit pixel values, by the map_server rule."""
