@@ -1,7 +1,7 @@
 """Figures of one online run (matplotlib, Agg backend; imported only when a figure is drawn).
 
-``trajectories.png``: the map, each robot's driven path, tasks coloured by release time,
-kills and joins marked. ``timeline.png``: a Gantt chart, one row per robot, one bar per task
+``trajectories.png``: the workspace (the scenario's occupancy map under everything, when it
+has one), each robot's driven path, tasks coloured by release time, kills and joins marked. ``timeline.png``: a Gantt chart, one row per robot, one bar per task
 from the moment the robot set off for it to the moment it was done (same colours), kills,
 joins and epochs marked.
 """
@@ -47,6 +47,8 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 def plot_trajectories(run: OnlineRun, path: str | Path) -> Path:
     """Robot paths over the map; tasks coloured by release time; kills and joins marked."""
     fig, ax = plt.subplots(figsize=(8.5, 7))
+    if run.scenario.map is not None:
+        _draw_map(ax, run.scenario.cost_model())
     norm = _release_norm(run)
     order = sorted(run.bodies)
     for k, robot in enumerate(order):
@@ -84,9 +86,22 @@ def plot_trajectories(run: OnlineRun, path: str | Path) -> Path:
     ax.set_title(f"{run.scenario.name}: {run.label}, total distance {total:.1f}")
     ax.set_xlabel("x")
     ax.set_ylabel("y")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(alpha=0.3)
+    if run.scenario.map is None:
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
     return _save(fig, Path(path))
+
+
+def _draw_map(ax: Any, model: Any) -> None:
+    """The grid as the robots see it (inflation shaded), at its place in world metres."""
+    from gaca_ros.core.maps import map_extent, map_rgb
+
+    extent = map_extent(model.grid)
+    ax.imshow(map_rgb(model), extent=extent, origin="upper", interpolation="nearest",
+              zorder=0)
+    ax.set_xlim(extent[0], extent[1])
+    ax.set_ylim(extent[2], extent[3])
+    ax.set_aspect("equal")
 
 
 def _position_at(run: OnlineRun, robot: int, when: float) -> tuple[float, float]:

@@ -130,15 +130,9 @@ def map_cost_model(path: str | Path, inflation_radius: float = 0.0) -> GridCosts
     return model
 
 
-def world_costs(data: Mapping[str, Any], agents: np.ndarray, tasks: np.ndarray, *,
-                base_dir: str | Path, where: str = "world") -> np.ndarray | None:
-    """The ``costs`` matrix of a world that names a ``map`` (``None`` if it names none).
-
-    ``data`` is the world object (``map`` relative to ``base_dir``, the world file's folder;
-    ``inflation_radius`` in metres, default 0); ``agents`` and ``tasks`` its parsed points.
-    Rows are the agents then the tasks, columns the tasks, ``inf`` where unreachable: the
-    layout of the ``costs`` field. Refusals name the world, the field or the point.
-    """
+def map_fields(data: Mapping[str, Any], where: str) -> tuple[str, float] | None:
+    """``(map, inflation_radius)`` of a world or scenario object, checked; ``None`` when it
+    names no map. Refuses a radius without a map, a map beside ``costs``, bad values."""
     radius = data.get("inflation_radius")
     if data.get("map") is None:
         if radius is not None:
@@ -153,6 +147,22 @@ def world_costs(data: Mapping[str, Any], agents: np.ndarray, tasks: np.ndarray, 
     if (isinstance(radius, bool) or not isinstance(radius, (int, float))
             or not math.isfinite(radius) or radius < 0):
         raise MapError(f"{where}: field 'inflation_radius' must be a number >= 0 (metres)")
+    return name, float(radius)
+
+
+def world_costs(data: Mapping[str, Any], agents: np.ndarray, tasks: np.ndarray, *,
+                base_dir: str | Path, where: str = "world") -> np.ndarray | None:
+    """The ``costs`` matrix of a world that names a ``map`` (``None`` if it names none).
+
+    ``data`` is the world object (``map`` relative to ``base_dir``, the world file's folder;
+    ``inflation_radius`` in metres, default 0); ``agents`` and ``tasks`` its parsed points.
+    Rows are the agents then the tasks, columns the tasks, ``inf`` where unreachable: the
+    layout of the ``costs`` field. Refusals name the world, the field or the point.
+    """
+    fields = map_fields(data, where)
+    if fields is None:
+        return None
+    name, radius = fields
     for field, points in (("agents", agents), ("tasks", tasks)):
         if np.asarray(points).size and np.asarray(points).shape[-1] != 2:
             raise MapError(f"{where}: maps are 2-D, but field '{field}' holds 3-D points")

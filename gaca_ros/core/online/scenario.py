@@ -8,7 +8,9 @@ A scenario file is one JSON object::
      "events": [{"time": 40.0, "kill": 3},
                 {"time": 60.0, "join": {"id": 6, "start": [x, y]}}]}
 
-``name``, ``speed`` (default 1) and ``events`` are optional, unknown keys are ignored. A static
+``name``, ``speed`` (default 1) and ``events`` are optional, unknown keys are ignored;
+``map`` (a Nav2 map_server YAML, relative to the scenario file) and ``inflation_radius`` make
+every distance, route and drive go through the building (docs/maps.md). A static
 world file (``agents``/``tasks``, see ``core.world``) is accepted too: robot ``i`` starts at
 ``agents[i]``, task ``t<j>`` is ``tasks[j]`` released at 0, no events. Validation is strict and
 every refusal names the scenario and the field, because the simulator, the ROS fleet mode and
@@ -19,11 +21,14 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+import os
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence
 
-from gaca_ros.core.world import WorldError, world_from_dict
+import numpy as np
+
+from gaca_ros.core.world import MapSource, WorldError, world_from_dict
 
 Point = tuple[float, float]
 
@@ -70,13 +75,24 @@ class Scenario:
     joins: tuple[Join, ...] = ()
     side: float | None = None
     _extra: dict[str, Any] = field(default_factory=dict, repr=False)
+    map: MapSource | None = None
 
     @property
     def task_by_id(self) -> dict[str, Task]:
         return {t.id: t for t in self.tasks}
 
-    def to_dict(self) -> dict[str, Any]:
-        """The JSON form; round-trips through :func:`scenario_from_dict`."""
+    def cost_model(self) -> Any:
+        """Distances, paths and drives: the map's grid (shared per map and radius), else
+        straight lines."""
+        from gaca_ros.core.maps import EuclideanCosts, map_cost_model
+
+        if self.map is None:
+            return EuclideanCosts()
+        return map_cost_model(self.map.file, self.map.inflation_radius)
+
+    def to_dict(self, *, map_base: str | Path | None = None) -> dict[str, Any]:
+        """The JSON form; round-trips through :func:`scenario_from_dict`. A map is named by
+        its absolute path, or relative to ``map_base`` (the folder the JSON goes to)."""
         events: list[dict[str, Any]] = [{"time": k.time, "kill": k.robot} for k in self.kills]
         events += [{"time": j.time, "join": {"id": j.robot, "start": list(j.start)}}
                    for j in self.joins]
@@ -89,6 +105,11 @@ class Scenario:
                     "events": events})
         if self.side is not None:
             out["side"] = self.side
+        if self.map is not None:
+            out["map"] = (self.map.file if map_base is None
+                          else os.path.relpath(self.map.file, Path(map_base).resolve()))
+            if self.map.inflation_radius:
+                out["inflation_radius"] = self.map.inflation_radius
         return out
 
 
@@ -133,24 +154,55 @@ def _list(data: dict[str, Any], where: str, name: str, *, required: bool) -> lis
     return data[name]
 
 
-def _from_world(data: dict[str, Any]) -> Scenario:
+def _from_world(data: dict[str, Any], base_dir: str | Path | None) -> Scenario:
+    if data.get("costs") is not None:
+        raise ScenarioError(f"world '{data.get('name', 'world-0')}': field 'costs' fits fixed "
+                            "points only; robots on the move need a 'map'")
     try:
-        world = world_from_dict(data)
+        world = world_from_dict(data, base_dir=base_dir)
     except WorldError as exc:
         raise ScenarioError(str(exc)) from None
     robots = tuple((i, (float(x), float(y))) for i, (x, y) in enumerate(world.agents.tolist()))
     tasks = tuple(Task(f"t{j}", (float(x), float(y)), 0.0)
                   for j, (x, y) in enumerate(world.tasks.tolist()))
-    return Scenario(world.name, 1.0, robots, tasks, side=world.side)
+    return Scenario(world.name, 1.0, robots, tasks, side=world.side, map=world.map)
 
 
-def scenario_from_dict(data: Any, *, max_robots: int = 1000,
-                       max_tasks: int = 5000) -> Scenario:
-    """Validate one scenario object (or a static world object, see the module docstring)."""
+def _scenario_map(data: dict[str, Any], scenario: Scenario,
+                  base_dir: str | Path | None, where: str) -> MapSource | None:
+    """The scenario's map; every robot start, join and task must lie in its free space."""
+    from gaca_ros.core.maps import MapError, map_cost_model
+    from gaca_ros.core.maps.costs import map_fields
+
+    if data.get("costs") is not None:
+        raise ScenarioError(f"{where}: field 'costs' fits fixed points only; robots on the "
+                            "move need a 'map'")
+    try:
+        fields = map_fields(data, where)
+        if fields is None:
+            return None
+        source = MapSource(str((Path(base_dir or ".") / fields[0]).resolve()), fields[1])
+        model = map_cost_model(source.file, source.inflation_radius)
+        starts = [*scenario.robots, *((j.robot, j.start) for j in scenario.joins)]
+        model.nodes(np.array([p for _, p in starts]).reshape(-1, 2),
+                    [f"robot {r}" for r, _ in starts], "robots")
+        model.nodes(np.array([t.position for t in scenario.tasks]).reshape(-1, 2),
+                    [f"task {t.id}" for t in scenario.tasks], "tasks")
+    except MapError as exc:
+        message = str(exc)
+        raise ScenarioError(message if message.startswith(where) else f"{where}: {message}") \
+            from None
+    return source
+
+
+def scenario_from_dict(data: Any, *, max_robots: int = 1000, max_tasks: int = 5000,
+                       base_dir: str | Path | None = None) -> Scenario:
+    """Validate one scenario object (or a static world object, see the module docstring);
+    ``base_dir`` is the folder a ``map`` is relative to (default: the working directory)."""
     if not isinstance(data, dict):
         raise ScenarioError("scenario: must be a JSON object")
     if "agents" in data and "robots" not in data:
-        return _from_world(data)
+        return _from_world(data, base_dir)
     name = data.get("name", "scenario")
     if not isinstance(name, str):
         raise ScenarioError("scenario: field 'name' must be a string")
@@ -191,9 +243,11 @@ def scenario_from_dict(data: Any, *, max_robots: int = 1000,
                                   minimum=0.0)))
     kills, joins = _events(_list(data, where, "events", required=False), where,
                            {r for r, _ in robots})
-    known = {"name", "speed", "robots", "tasks", "events", "side"}
-    return Scenario(name, speed, tuple(robots), tuple(tasks), kills, joins, side,
-                    {k: v for k, v in data.items() if k not in known})
+    known = {"name", "speed", "robots", "tasks", "events", "side", "map", "inflation_radius"}
+    scenario = Scenario(name, speed, tuple(robots), tuple(tasks), kills, joins, side,
+                        {k: v for k, v in data.items() if k not in known})
+    where_map = _scenario_map(data, scenario, base_dir, where)
+    return scenario if where_map is None else replace(scenario, map=where_map)
 
 
 def _events(raw_events: list[Any], where: str,
@@ -235,7 +289,8 @@ def _events(raw_events: list[Any], where: str,
     return tuple(kills), tuple(joins)
 
 
-def scenario_from_json(text: str, *, source: str = "<input>") -> Scenario:
+def scenario_from_json(text: str, *, source: str = "<input>",
+                       base_dir: str | Path | None = None) -> Scenario:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -246,7 +301,7 @@ def scenario_from_json(text: str, *, source: str = "<input>") -> Scenario:
             raise ScenarioError(f"{source}: holds {len(data)} worlds or scenarios; "
                                 "give one per file")
         data = data[0]
-    return scenario_from_dict(data)
+    return scenario_from_dict(data, base_dir=base_dir)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -256,7 +311,7 @@ def load_scenario(path: str | Path) -> Scenario:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
-    return scenario_from_json(text, source=str(path))
+    return scenario_from_json(text, source=str(path), base_dir=path.parent)
 
 
 def dump_scenarios(scenarios: Sequence[Scenario]) -> str:

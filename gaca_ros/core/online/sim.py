@@ -28,10 +28,12 @@ from typing import Any, Mapping, Protocol
 import numpy as np
 
 from gaca_ros.core.interface import AgentState, AllocatorFactory
+from gaca_ros.core.maps import CostModel, EuclideanCosts, costed_world
+from gaca_ros.core.online.legs import Legs
 from gaca_ros.core.online.robot import (EpochKey, EpochSpec, Knowledge, OnlineRobot,
                                         OnlineSettings, RobotState)
 from gaca_ros.core.online.scenario import Point, Scenario, Task
-from gaca_ros.core.world import World, make_world
+from gaca_ros.core.world import World
 
 #: Loop passes without the clock moving before a run is declared stuck.
 _MAX_STALLS = 10_000
@@ -128,18 +130,19 @@ def state_bytes(state: RobotState) -> int:
 class SharedWorlds:
     """Hands every robot of one in-process fleet the same world for the same epoch content,
     so distance tables and allocator memos are computed once, as in ``simulate``; a robot
-    process over ROS builds its own from the same reports."""
+    process over ROS builds its own from the same reports. Distances are ``costs``'."""
 
-    def __init__(self) -> None:
+    def __init__(self, costs: CostModel | None = None) -> None:
         self._worlds: dict[tuple[Any, ...], World] = {}
+        self.costs = costs or EuclideanCosts()
 
     def __call__(self, key: EpochKey, starts: Any, positions: Any) -> World:
         content = (key, tuple(map(tuple, starts)), tuple(map(tuple, positions)))
         world = self._worlds.get(content)
         if world is None:
             self._worlds.clear()  # an older epoch's world is never asked for again
-            world = self._worlds[content] = make_world(starts, positions,
-                                                       name=f"epoch-{key[0]}")
+            world = self._worlds[content] = costed_world(self.costs, starts, positions,
+                                                         name=f"epoch-{key[0]}")
         return world
 
 
@@ -148,7 +151,8 @@ class RobotFleet:
 
     def __init__(self, algorithm: str, settings: OnlineSettings,
                  options: Mapping[str, Any] | None = None,
-                 allocator_factory: AllocatorFactory | None = None) -> None:
+                 allocator_factory: AllocatorFactory | None = None,
+                 costs: CostModel | None = None) -> None:
         self.algorithm = algorithm
         self.settings = settings
         self.options = dict(options or {})
@@ -156,7 +160,7 @@ class RobotFleet:
         self.robots: dict[int, OnlineRobot] = {}
         self.messages = 0
         self.bytes: int | None = 0
-        self._worlds = SharedWorlds()
+        self._worlds = SharedWorlds(costs)
         self._events: list[dict[str, Any]] = []
         self._epochs: dict[int, dict[str, Any]] = {}
         self._lost: set[int] = set()
@@ -228,8 +232,9 @@ class GreedyFleet:
     product); nothing is re-assigned, except the tasks of a robot silent for the dropout
     timeout, which are inserted again one by one. No negotiation: dispatch is instant."""
 
-    def __init__(self, settings: OnlineSettings) -> None:
+    def __init__(self, settings: OnlineSettings, costs: CostModel | None = None) -> None:
         self.settings = settings
+        self._dist = (costs or EuclideanCosts()).distance
         self.messages = 0
         self.bytes: int | None = None
         self._tasks: dict[str, Task] = {}
@@ -288,9 +293,9 @@ class GreedyFleet:
             # after the task in progress, which stays first; anywhere on an empty route
             for k in range(1 if len(points) > 1 else 0, len(points)):
                 after = points[k + 1] if k + 1 < len(points) else None
-                grow = math.dist(points[k], target)
+                grow = self._dist(points[k], target)
                 if after is not None:
-                    grow += math.dist(target, after) - math.dist(points[k], after)
+                    grow += self._dist(target, after) - self._dist(points[k], after)
                 if best is None or grow < best[0] - 1e-12:
                     best = (grow, robot, k)
         if best is None:
@@ -323,7 +328,9 @@ def _deadline(scenario: Scenario) -> float:
 
 def simulate_online(scenario: Scenario, fleet: Fleet, *, label: str = "") -> OnlineRun:
     """Run ``scenario`` with ``fleet`` deciding routes; stops when every task is done (or
-    nobody can do the rest: all robots gone, or the deadline passed)."""
+    nobody can do the rest: all robots gone, or the deadline passed). Robots drive along
+    the scenario's map paths (straight lines without a map)."""
+    legs = Legs(scenario.cost_model())
     timeline: list[tuple[float, int, str, Any]] = []
     for k in scenario.kills:
         timeline.append((k.time, _ORDER["robot_lost"], "kill", k))
@@ -374,7 +381,7 @@ def simulate_online(scenario: Scenario, fleet: Fleet, *, label: str = "") -> Onl
             break
         upcoming = timeline[i][0] if i < len(timeline) else math.inf
         # an arrival is news (a done task) that must be told before anything else happens
-        arrivals = [now + math.dist(b.position, goal) / scenario.speed
+        arrivals = [now + legs.remaining(b.robot, b.position, goal) / scenario.speed
                     for b in bodies.values() if b.alive
                     and (goal := fleet.goal(b.robot)) is not None and goal != b.position]
         wake = fleet.next_wakeup(now)
@@ -384,7 +391,7 @@ def simulate_online(scenario: Scenario, fleet: Fleet, *, label: str = "") -> Onl
             raise RuntimeError(f"{scenario.name}: simulated time stuck at {now}")
         for body in bodies.values():
             if body.alive:
-                _drive(body, fleet, now, later, scenario.speed)
+                _drive(body, fleet, legs, now, later, scenario.speed)
         fresh = fleet.drain_events()
         events += fresh
         open_tasks -= {e["task"] for e in fresh if e["event"] == "done"}
@@ -394,26 +401,31 @@ def simulate_online(scenario: Scenario, fleet: Fleet, *, label: str = "") -> Onl
     return OnlineRun(scenario, label, events, bodies, fleet.messages, fleet.bytes, now)
 
 
-def _drive(body: Body, fleet: Fleet, start: float, end: float, speed: float) -> None:
-    """Move ``body`` along its goals from ``start`` to ``end``, arriving at exact times."""
+def _drive(body: Body, fleet: Fleet, legs: Legs, start: float, end: float,
+           speed: float) -> None:
+    """Move ``body`` along its goals' paths from ``start`` to ``end``, arriving at exact
+    times (at every corner too, so the driven path is the one recorded)."""
     now = start
     while now < end:
         goal = fleet.goal(body.robot)
-        if goal is None:
-            return
-        gap = math.dist(body.position, goal)
+        point = None if goal is None else legs.next_point(body.robot, body.position, goal)
+        if point is None:
+            return  # idle, or a goal it cannot reach: it holds
+        gap = math.dist(body.position, point)
         reach = now + gap / speed
         if reach > end:
             share = (end - now) * speed / gap
-            body.position = (body.position[0] + share * (goal[0] - body.position[0]),
-                             body.position[1] + share * (goal[1] - body.position[1]))
+            body.position = (body.position[0] + share * (point[0] - body.position[0]),
+                             body.position[1] + share * (point[1] - body.position[1]))
             body.distance += (end - now) * speed
             body.path.append((end, *body.position))
             return
-        body.position = goal
+        body.position = point
         body.distance += gap
-        body.path.append((reach, *goal))
+        body.path.append((reach, *point))
         now = reach
+        if point != goal:
+            continue  # a corner on the way
         fleet.observe(body.robot, goal, now)
         if fleet.goal(body.robot) == goal:
             return  # holding at a task it may not leave yet (an epoch is deciding)
@@ -476,14 +488,16 @@ def run_online(scenario: Scenario, algorithm: str = "gaca", *,
     greedy (the dispatcher baseline); with ``allocator_factory`` the fleet runs the same
     epochs with that allocator instead, and ``algorithm`` only names the run."""
     settings = settings or OnlineSettings()
+    costs = scenario.cost_model()
     if algorithm == "greedy" and allocator_factory is None:
-        return simulate_online(scenario, GreedyFleet(settings), label="greedy")
+        return simulate_online(scenario, GreedyFleet(settings, costs), label="greedy")
     label = algorithm if settings.reallocate else f"{algorithm}-no-reallocation"
     return simulate_online(scenario, RobotFleet(algorithm, settings, options,
-                                                allocator_factory), label=label)
+                                                allocator_factory, costs), label=label)
 
 
 def hindsight_world(scenario: Scenario) -> World:
-    """Every task known at t = 0 to the robots present at t = 0 (the hindsight problem)."""
-    return make_world([p for _, p in scenario.robots], [t.position for t in scenario.tasks],
-                      name=f"{scenario.name}-hindsight")
+    """Every task known at t = 0 to the robots present at t = 0 (the hindsight problem),
+    costed as the robots drive (on the scenario's map, if it has one)."""
+    return costed_world(scenario.cost_model(), [p for _, p in scenario.robots],
+                        [t.position for t in scenario.tasks], name=f"{scenario.name}-hindsight")
