@@ -15,4 +15,6 @@
     discovery_rounds: 2
     reallocate: true
     max_message_bytes: 8388608
+    map: ''
+    inflation_radius: 0.0
     keystore: ''

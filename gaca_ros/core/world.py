@@ -9,8 +9,8 @@ Agents and tasks are points (2-D or 3-D, one dimension per world) or objects car
 heterogeneous fleet's fields (speed, capabilities, capacity; requires, duration, window,
 priority); ``costs`` replaces straight lines by given travel distances, and ``map`` (a Nav2
 map_server YAML, relative to the world file) with ``inflation_radius`` by distances through
-the building (docs/maps.md). docs/heterogeneous.md is the contract. ``name``, ``comm`` and the rest are optional; unknown top-level keys are
-kept so other tools can annotate worlds. Validation is strict because every other tool
+the building (docs/maps.md). docs/heterogeneous.md is the contract. ``name``, ``comm`` and
+the rest are optional; unknown top-level keys are kept so other tools can annotate worlds. Validation is strict because every other tool
 (solvers, robots, the oracle) trusts a :class:`World` blindly once it exists.
 """
 

@@ -68,7 +68,9 @@ def _paths_from_each_task(world: World,
                           tasks: np.ndarray) -> tuple[np.ndarray, list[list[int]]]:
     """For every task of a cluster as the first one: the refined open path through the
     others (as world task indices, the first task included) and its length."""
-    local = make_world(world.tasks[tasks], world.tasks[tasks], name="cluster")
+    between = world.task_dist[np.ix_(tasks, tasks)]  # the world's own distances (a map's)
+    local = make_world(world.tasks[tasks], world.tasks[tasks], name="cluster",
+                       costs=None if world.costs is None else np.vstack([between, between]))
     costs, paths = np.empty(len(tasks)), []
     for first in range(len(tasks)):
         rest = np.array([t for t in range(len(tasks)) if t != first], dtype=np.intp)

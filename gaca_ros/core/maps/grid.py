@@ -28,8 +28,8 @@ Point = tuple[float, float]
 DEFAULT_MAX_CELLS = 4096
 #: Sources searched per dijkstra call: bounds the (sources x free cells) block it returns.
 BATCH = 16
-#: Sources whose predecessor trees are kept for path queries.
-PATH_TREES = 16
+#: Goals whose predecessor trees are kept for path queries (~4 bytes per free cell each).
+PATH_TREES = 64
 SQRT2 = math.sqrt(2.0)
 
 
@@ -120,7 +120,10 @@ class GridCosts:
         """Polyline from ``a`` to ``b`` through free cell centres (``None`` if unreachable).
 
         The corners between ``a`` and ``b`` are cell centres where the direction changes;
-        between them the route's cell-centre length is exactly :meth:`distance`.
+        between them the route's cell-centre length is exactly :meth:`distance`. The path
+        is read off the goal's search tree, so paths to one goal from anywhere on an
+        earlier path to it are that path's rest (a robot re-planning on its way keeps its
+        corners), and the trees of task cells serve every robot driving to them.
         """
         start, goal = self.nodes(np.array([a, b], dtype=float), ["start", "goal"], "points")
         ends = [(float(a[0]), float(a[1])), (float(b[0]), float(b[1]))]
@@ -128,11 +131,11 @@ class GridCosts:
             return ends
         if not math.isfinite(self.distance(a, b)):
             return None
-        tree = self._tree(int(start))
-        chain = [int(goal)]
-        while chain[-1] != start:
+        tree = self._tree(int(goal))
+        chain = [int(start)]
+        while chain[-1] != goal:
             chain.append(int(tree[chain[-1]]))
-        cells = self._cells[chain[::-1]]
+        cells = self._cells[chain]
         turn = np.any(np.diff(cells, 2, axis=0) != 0, axis=1)
         keep = np.concatenate([[True], turn, [True]])
         line = [ends[0], *(self.grid.centre(int(r), int(c)) for r, c in cells[keep]), ends[1]]

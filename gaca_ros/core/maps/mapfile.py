@@ -109,6 +109,11 @@ def grid_from_occupancy(width: int, height: int, resolution: float,
     if abs(qx) > 1e-9 or abs(qy) > 1e-9 or abs(qz) > 1e-9 or abs(abs(qw) - 1.0) > 1e-9:
         raise MapError(f"map '{name}': the origin is rotated (quaternion {qx:g}, {qy:g}, "
                        f"{qz:g}, {qw:g}); only an unrotated map is supported")
+    # the message's resolution is a float32: 0.05 arrives as 0.0500000007, which would move
+    # inflation edges (0.3 m / res is no longer 6 cells) and cell centres off the file's
+    # grid; the shortest decimal that float32 rounds to is the YAML's value
+    if isinstance(resolution, float) and math.isfinite(resolution):
+        resolution = float(str(np.float32(resolution)))
     return make_grid(values.reshape(height, width), resolution, position, name=name)
 
 

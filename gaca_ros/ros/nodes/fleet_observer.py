@@ -25,7 +25,7 @@ from typing import Any, Callable
 
 import rclpy
 from geometry_msgs.msg import PoseStamped
-from nav_msgs.msg import Path
+from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
@@ -48,8 +48,9 @@ from gaca_ros.wire.trust import Trust, TrustError
 DEADLINE_EXIT = 3
 
 
-def fleet_topics(robots: list[int]) -> dict[str, type]:
-    """Every topic of a fleet run with these robots, and its type (what a bag records)."""
+def fleet_topics(robots: list[int], *, with_map: bool = False) -> dict[str, type]:
+    """Every topic of a fleet run with these robots (and ``/map`` when the scenario has a
+    map), and its type (what a bag records)."""
     out: dict[str, type] = {
         topics.CLOCK: Clock, topics.FLEET_TASKS: String, topics.FLEET_CANCEL: String,
         topics.GOAL_POSE: PoseStamped, topics.FLEET_STATE: String,
@@ -60,6 +61,8 @@ def fleet_topics(robots: list[int]) -> dict[str, type]:
         out[topics.robot_topic(robot, topics.ROBOT_ROUTE)] = Path
         out[topics.robot_topic(robot, topics.ROBOT_NEXT_GOAL)] = PoseStamped
         out[topics.robot_topic(robot, topics.ROBOT_MARKERS)] = MarkerArray
+    if with_map:
+        out[topics.MAP] = OccupancyGrid
     return out
 
 
@@ -155,12 +158,13 @@ class ObserverNode(Node):
         for robot in self.robots:
             handlers[topics.robot_topic(robot, topics.ROBOT_POSE)] = partial(self._on_pose,
                                                                              robot)
-        for name, msg_type in fleet_topics(self.robots).items():
+        for name, msg_type in fleet_topics(self.robots,
+                                           with_map=self.scenario.map is not None).items():
             if self.bag is not None:
                 self.bag.add_topic(name, msg_type)
             if self.bag is None and name not in handlers:
                 continue
-            profile = qos.latched() if name == topics.SIM_START else qos.tasks()
+            profile = qos.latched() if name in (topics.SIM_START, topics.MAP) else qos.tasks()
             self.create_subscription(msg_type, name, partial(
                 self._on_raw, name, msg_type, handlers.get(name)), profile, raw=True)
         self.create_timer(0.1, self._on_timer)

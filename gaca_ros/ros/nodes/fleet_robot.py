@@ -12,6 +12,10 @@ in a roster and it bids for nothing. Every rule (epochs, rosters, who keeps whic
 when a task is done) lives in :class:`~gaca_ros.core.online.OnlineRobot`; this node turns
 messages into its inputs, paces its rounds (:class:`~.gate.RoundGate`) and publishes what
 it answers. A bad message is logged (throttled), counted and dropped.
+
+With a ``map`` (a map_server YAML, or ``topic``: the grid on ``/map``) its epochs are
+costed through the building and its ``gaca/route`` goes through free cells
+(``CostModel.through``); with ``topic`` it joins the fleet once a map has arrived.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from typing import Any, Sequence
 
 import rclpy
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid as GridMsg
 from nav_msgs.msg import Path
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -30,7 +35,10 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from gaca_ros.wire.codec import CodecError
-from gaca_ros.core.online.robot import OnlineRobot, OnlineSettings, RobotState
+from gaca_ros.core.maps import (CostModel, EuclideanCosts, GridCosts, MapError, costed_world,
+                                map_cost_model)
+from gaca_ros.core.online.robot import EpochKey, OnlineRobot, OnlineSettings, RobotState
+from gaca_ros.core.world import World
 from gaca_ros.core.online.scenario import Task
 from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
@@ -40,6 +48,7 @@ from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT, fleet_options
 from gaca_ros.ros.protocol.gate import RoundGate
 from gaca_ros.ros.nodes.poses import pose_reader, pose_stamped, route_markers, route_path
 from gaca_ros.ros.nodes.diagnostics import publish_status
+from gaca_ros.ros.nodes.maps import grid_of
 from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.ros.runtime import spin_until_shutdown, start_process
 from gaca_ros.ros.protocol.rejects import warn_if_insecure
@@ -111,6 +120,13 @@ class FleetRobotNode(Node):
         self.dropped: Counter[str] = Counter()
         self.sent = 0
         self.received = 0
+        #: what epochs are costed with and routes drawn on (None: waiting for /map)
+        self.costs: CostModel | None = EuclideanCosts()
+        if p.map == "topic":
+            self.costs = None
+            self.create_subscription(GridMsg, topics.MAP, self._on_map, qos.latched())
+        elif p.map:
+            self.costs = map_cost_model(p.map, p.inflation_radius)
 
         self.create_subscription(pose_type, p.pose_topic, self._on_pose, qos.sensor_reader())
         self.create_subscription(String, topics.FLEET_TASKS, self._on_tasks, qos.tasks())
@@ -149,13 +165,36 @@ class FleetRobotNode(Node):
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _on_map(self, msg: GridMsg) -> None:
+        """A map on /map: the next epoch is costed on it (a bad one is dropped)."""
+        try:
+            costs = GridCosts(grid_of(msg), self.params.inflation_radius)
+        except MapError as exc:
+            self.dropped["map"] += 1
+            self.get_logger().warning(f"robot {self.robot_id}: map on {topics.MAP} dropped "
+                                      f"({exc})", throttle_duration_sec=LOG_THROTTLE)
+            return
+        self.costs = costs
+        self.get_logger().info(f"robot {self.robot_id}: map {costs.grid.width} x "
+                               f"{costs.grid.height} at {costs.grid.resolution:g} m from "
+                               f"{topics.MAP}")
+
+    def _epoch_world(self, key: EpochKey, starts: Sequence[Any],
+                     positions: Sequence[Any]) -> World:
+        assert self.costs is not None  # the robot exists only once it has its costs
+        return costed_world(self.costs, starts, positions, name=f"epoch-{key[0]}")
+
     def _on_pose(self, msg: Any) -> None:
         point = self._read_pose(msg)
         now = self._now()
+        if self.robot is None and self.costs is None:
+            self.get_logger().info(f"robot {self.robot_id}: no map yet on {topics.MAP}; "
+                                   "not bidding", throttle_duration_sec=LOG_THROTTLE)
+            return
         if self.robot is None:
             self.robot = OnlineRobot(self.robot_id, point, algorithm=self.params.algorithm,
                                      options=fleet_options(self.params.exchange),
-                                     settings=self.settings)
+                                     settings=self.settings, world_factory=self._epoch_world)
             self.get_logger().info(f"robot {self.robot_id}: first pose ({point[0]:.2f}, "
                                    f"{point[1]:.2f}); joining the fleet")
             for kind, item in self._pending:
@@ -330,13 +369,24 @@ class FleetRobotNode(Node):
             # on every change, and now and then for the moving start point; not on every
             # pose, which would be a message storm between the robot and its driver
             self._route_shown, self._shown_at = route, now
-            points = [robot.position, *(robot.task(t).position for t in route)]
+            points = self._drivable([robot.position, *(robot.task(t).position for t in route)])
             self._route_pub.publish(route_path(points, stamp))
             self._marker_pub.publish(route_markers(self.robot_id, points, stamp))
         goal = robot.goal()
         if goal != self._goal_shown and goal is not None:
             self._goal_pub.publish(pose_stamped(goal, stamp))
         self._goal_shown = goal
+
+    def _drivable(self, points: list[Any]) -> list[Any]:
+        """The route as the robot drives it: round obstacles on a map (straight lines if
+        the pose itself is off the map or blocked, logged)."""
+        assert self.costs is not None
+        try:
+            return self.costs.through(points)
+        except MapError as exc:
+            self.get_logger().warning(f"robot {self.robot_id}: route not planned on the map "
+                                      f"({exc})", throttle_duration_sec=LOG_THROTTLE)
+            return points
 
     def _status(self, task_id: str, status: str, robot: int | None, epoch: int | None,
                 now: float) -> None:

@@ -5,6 +5,8 @@ Point robots drive at the scenario's speed along the routes their fleet robots p
 (and at once on every arrival at a route point), and ``/clock`` advances by
 ``time_scale`` simulated seconds per wall second, so every other node runs on
 ``use_sim_time``. A robot whose state has not been heard for ``stall_timeout`` holds still.
+A scenario with a map has it published on ``/map`` as Nav2's map_server would, and every
+route leg that would cross an obstacle is driven along its grid path instead.
 
 More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.nodes.fleet_sim``.
 """
@@ -21,6 +23,7 @@ from typing import Any, Iterable
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid as GridMsg
 from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -30,6 +33,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String
 
 from gaca_ros.wire.codec import CodecError
+from gaca_ros.core.maps import MapError
 from gaca_ros.core.online.scenario import Scenario, load_scenario
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
@@ -37,6 +41,7 @@ from gaca_ros.ros.protocol.fleet_params import FLEET_SIM
 from gaca_ros.ros.protocol.motion import Body
 from gaca_ros.ros.nodes.poses import pose_stamped
 from gaca_ros.ros.nodes.fleet_robot import STATE_FLEET
+from gaca_ros.ros.nodes.maps import occupancy_msg
 from gaca_ros.ros.runtime import spin_until_shutdown as spin
 from gaca_ros.ros.runtime import start_process
 from gaca_ros.wire.fleet import decode_state
@@ -104,6 +109,10 @@ class FleetSimNode(Node):
         self._process_of: dict[int, str] = {}
         self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.sensor())
         self._start_pub = self.create_publisher(String, topics.SIM_START, qos.latched())
+        self.costs = self.scenario.cost_model()
+        if self.scenario.map is not None:
+            self._map_pub = self.create_publisher(GridMsg, topics.MAP, qos.latched())
+            self._map_pub.publish(occupancy_msg(self.costs.grid, _stamp(0.0)))
         for robot, _ in self.scenario.robots:
             self._wire_robot(robot)
         for robot in self._joins:
@@ -164,8 +173,19 @@ class FleetSimNode(Node):
             return
         heading = body.waypoints[:1]
         body.follow([(p.pose.position.x, p.pose.position.y) for p in msg.poses[1:]])
+        self._round_obstacles(body)
         if body.waypoints[:1] != heading:
             self._publish_pose(body)  # where it turns, so observed paths are exact
+
+    def _round_obstacles(self, body: Body) -> None:
+        """Legs that would cross an obstacle become their grid paths (straight lines stay
+        as they are without a map); a route leading off the map is not driven."""
+        try:
+            body.waypoints = self.costs.through([body.position, *body.waypoints])[1:]
+        except MapError as exc:
+            body.waypoints = []
+            self.get_logger().warning(f"robot {body.robot}: route refused ({exc}); holding",
+                                      throttle_duration_sec=5.0)
 
     def _on_control(self, msg: String) -> None:
         try:

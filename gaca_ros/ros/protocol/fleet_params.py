@@ -44,6 +44,12 @@ FLEET_ROBOT: tuple[Param, ...] = table("fleet_robot", {
     "reallocate": Doc("Re-allocate every open task each epoch (false: keep routes, allocate "
                       "only what nobody holds)."),
     "max_message_bytes": _LIMITS["max_message_bytes"],
+    "map": Doc("Travel costs and routes: empty for straight lines; 'topic' for the "
+               "nav_msgs/OccupancyGrid on /map (transient local, as Nav2's map_server "
+               "publishes it; the robot joins the fleet once one arrived, and a new one "
+               "re-costs the open tasks in the next epoch); else a map_server YAML file."),
+    "inflation_radius": Doc("Free cells within this distance of an obstacle block (m).",
+                            (0.0, FLOAT_MAX)),
     "keystore": Doc("Keystore directory (gaca keystore create): seal states as robot/<id> "
                     "(a MAC per robot on the roster), take only states sealed by the robot "
                     "they name and tasks and cancels signed by a task source or the "

@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 Point = tuple[float, float]
+#: Waypoints reached that a stale route may still start with (corners of one leg, at most).
+REACHED_KEPT = 64
 
 
 @dataclass
@@ -25,18 +27,19 @@ class Body:
     speed: float
     waypoints: list[Point] = field(default_factory=list)
     distance: float = 0.0
-    reached: Point | None = None  # the last waypoint arrived at (see follow)
+    reached: list[Point] = field(default_factory=list)  # waypoints arrived at (see follow)
 
     def follow(self, route: Sequence[Point]) -> None:
-        """Drive the route's waypoints from now on. A route that still starts at the last
-        waypoint reached was sent before the robot saw that arrival: the body does not
-        turn back for it. The first route that does not start there forgets it."""
+        """Drive the route's waypoints from now on. A route that starts with the last
+        waypoints reached, in the order they were reached (a task, or the corners of a map
+        path up to it), was sent before the robot saw those arrivals: the body does not
+        turn back for them. The first route that does not start so forgets them."""
         points = [(float(x), float(y)) for x, y in route]
-        if points and points[0] == self.reached:
-            points = points[1:]
-        else:
-            self.reached = None
-        self.waypoints = points
+        skip = next((k for k in range(min(len(points), len(self.reached)), 0, -1)
+                     if points[:k] == self.reached[-k:]), 0)
+        if not skip:
+            self.reached.clear()
+        self.waypoints = points[skip:]
 
     def advance(self, seconds: float) -> list[Point]:
         """Drive for ``seconds``; the waypoints reached on the way, in order."""
@@ -54,7 +57,7 @@ class Body:
             budget -= gap
             self.distance += gap
             self.position = goal
-            self.reached = goal
+            self.reached = [*self.reached[-REACHED_KEPT + 1:], goal]
             self.waypoints.pop(0)
             arrived.append(goal)
         return arrived

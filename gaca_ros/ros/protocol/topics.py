@@ -65,6 +65,9 @@ SIM_CONTROL = "/fleet/sim/control"
 SIM_START = "/fleet/sim/start"
 #: Simulated time (``rosgraph_msgs/Clock``).
 CLOCK = "/clock"
+#: The occupancy map (``nav_msgs/OccupancyGrid``, transient local), as Nav2's map_server
+#: publishes it: fleet robots cost their tasks on it; ``gaca fleet``'s sim publishes it.
+MAP = "/map"
 #: ``diagnostic_msgs/DiagnosticArray``: every node's public status (``protocol.status``).
 DIAGNOSTICS = "/diagnostics"
 

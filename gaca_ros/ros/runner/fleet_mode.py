@@ -174,6 +174,8 @@ def fleet_specs(scenario_path: Path, directory: Path, config: FleetModeConfig,
              "goal_tolerance": config.settings.tolerance,
              "discovery_rounds": config.settings.discovery_rounds,
              "reallocate": config.settings.reallocate, **timing, **keystore}
+    if scenario.map is not None:  # the robots take the map the sim publishes on /map
+        robot.update({"map": "topic", "inflation_radius": scenario.map.inflation_radius})
     sim = {"scenario_file": str(scenario_path), "time_scale": float(scale),
            "run_dir": str(directory), "robot_parameters": json.dumps(robot),
            "robots_per_process": config.robots_per_process,
