@@ -2,8 +2,9 @@
 
 ``trajectories.png``: the workspace (the scenario's occupancy map under everything, when it
 has one), each robot's driven path, tasks coloured by release time, kills and joins marked.
-``timeline.png``: a Gantt chart, one row per robot, one bar per task from the moment the robot set off for it to the moment it was done (same colours), kills,
-joins and epochs marked.
+``timeline.png``: a Gantt chart, one row per robot, one bar per task from the moment the
+robot set off for it to the moment it was done (same colours), kills, joins and epochs
+marked.
 """
 
 from __future__ import annotations

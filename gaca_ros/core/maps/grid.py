@@ -120,7 +120,9 @@ class GridCosts:
         """Polyline from ``a`` to ``b`` through free cell centres (``None`` if unreachable).
 
         The corners between ``a`` and ``b`` are cell centres where the direction changes;
-        between them the route's cell-centre length is exactly :meth:`distance`. The path
+        between them the route's cell-centre length is exactly :meth:`distance` (the
+        centres of the end cells are left out when the end reaches the next corner in a
+        clear straight line, so the two end pieces are at most that short). The path
         is read off the goal's search tree, so paths to one goal from anywhere on an
         earlier path to it are that path's rest (a robot re-planning on its way keeps its
         corners), and the trees of task cells serve every robot driving to them.
@@ -138,7 +140,14 @@ class GridCosts:
         cells = self._cells[chain]
         turn = np.any(np.diff(cells, 2, axis=0) != 0, axis=1)
         keep = np.concatenate([[True], turn, [True]])
-        line = [ends[0], *(self.grid.centre(int(r), int(c)) for r, c in cells[keep]), ends[1]]
+        centres = [self.grid.centre(int(r), int(c)) for r, c in cells[keep]]
+        # an end off its cell's centre goes straight to the next corner when that leg is
+        # clear: a robot re-planning from where it stands must not turn back to the centre
+        if len(centres) > 1 and self.clear(ends[0], centres[1]):
+            centres = centres[1:]
+        if self.clear(centres[-2] if len(centres) > 1 else ends[0], ends[1]):
+            centres = centres[:-1]
+        line = [ends[0], *centres, ends[1]]
         return [p for k, p in enumerate(line) if k == 0 or p != line[k - 1]]
 
     def clear(self, a: Point, b: Point) -> bool:
