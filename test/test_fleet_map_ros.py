@@ -23,6 +23,7 @@ from gaca_ros.core.online.scenario import load_scenario  # noqa: E402
 from gaca_ros.core.online.sim import run_online  # noqa: E402
 from gaca_ros.ros.runner.fleet_mode import FleetModeConfig, WallTiming, run_fleet  # noqa: E402
 from gaca_ros.ros.runner.fleet_report import observed_run  # noqa: E402
+from test_fleet_mode_ros import _routes  # noqa: E402  (each robot's done tasks in order)
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "config" / "maps" / "warehouse.yaml"
@@ -51,14 +52,6 @@ def map_run(tmp_path_factory):
     fleet = run_fleet(path, tmp / "out", FleetModeConfig(**{**CONFIG.__dict__,
                                                             "run_dir": tmp / "run"}))
     return load_scenario(path), fleet
-
-
-def _routes(events: list[dict[str, Any]]) -> dict[int, list[str]]:
-    out: dict[int, list[str]] = {}
-    for e in events:
-        if e["event"] == "done":
-            out.setdefault(e["robot"], []).append(e["task"])
-    return out
 
 
 @pytest.mark.slow
@@ -141,6 +134,11 @@ def test_a_robot_on_the_map_topic_waits_for_a_map_and_routes_round_walls(ros_con
         route = node._drivable([(0.5, 0.5), (4.5, 0.5)])
         assert len(route) > 2 and all(node.costs.clear(a, b) for a, b in zip(route,
                                                                               route[1:]))
+        # a new map (the wall taken down) costs the next epoch
+        node._on_map(occupancy_msg(make_grid(np.zeros((4, 5), dtype=int), 1.0),
+                                   node.get_clock().now().to_msg()))
+        assert node._epoch_world((2, 0), [(0.5, 0.5)], [(4.5, 0.5)]).agent_dist[0, 0] == 4.0
+        assert node._drivable([(0.5, 0.5), (4.5, 0.5)]) == [(0.5, 0.5), (4.5, 0.5)]
     finally:
         node.destroy_node()
 
