@@ -289,3 +289,25 @@ def test_a_body_does_not_turn_back_for_corners_it_passed():
     body.advance(5.0)
     body.follow([(1.0, 1.0), (0.0, 0.0)])  # back the way it came: a new route
     assert body.waypoints == [(1.0, 1.0), (0.0, 0.0)]
+
+
+def test_gaca_scenarios_map_places_starts_tasks_and_joins_in_free_space(tmp_path):
+    out = tmp_path / "scen"
+    hospital = ROOT / "config" / "maps" / "hospital.yaml"
+    assert main(["scenarios", "--robots", "3", "-n", "2", "--faulty", "1", "--map",
+                 str(hospital), "--inflation-radius", "0.3", "--out", str(out)]) == 0
+    files = sorted(out.iterdir())
+    assert [f.name for f in files] == ["online-hospital-a3-s0-0000.json",
+                                       "online-hospital-a3-s0-0001.json"]
+    raw = json.loads(files[0].read_text())
+    assert not Path(raw["map"]).is_absolute() and raw["inflation_radius"] == 0.3
+    scenario = load_scenario(files[0])  # every point checked in free space on load
+    model = map_cost_model(hospital, 0.3)
+    assert scenario.joins and scenario.kills
+    points = [p for _, p in scenario.robots] + [t.position for t in scenario.tasks] + [
+        j.start for j in scenario.joins]
+    distances = model.matrices(np.array(points[:1]), np.array(points[1:]))[0]
+    assert np.isfinite(distances).all()  # one region: every point reachable
+    summary = summarize(run_online(scenario, "gaca"))
+    assert summary["done"] == summary["tasks"] and not summary["duplicated"]
+    assert main(["scenarios", "--inflation-radius", "0.3", "--robots", "2"]) == 2

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from gaca_ros.cli import UsageError
+from gaca_ros.core.maps import MapError
 from gaca_ros.core.online.generate import DEFAULT_HORIZON, random_scenario
 from gaca_ros.core.online.scenario import dump_scenarios
 
@@ -34,6 +35,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--joins", type=int, default=1, help="joins in a faulty scenario (1)")
     p.add_argument("--speed", type=float, default=1.0, help="robot speed (default: 1)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
+    p.add_argument("--map", type=Path, default=None, metavar="M.yaml",
+                   help="place starts, tasks and joins in free space of this Nav2 map "
+                   "(named relative to the output)")
+    p.add_argument("--inflation-radius", type=float, default=0.0, metavar="R",
+                   help="with --map: free cells within R m of an obstacle block (default: 0)")
     p.add_argument("-o", "--out", type=Path, default=None,
                    help="output directory, one NAME.json per scenario (default: stdout, "
                    "one scenario only)")
@@ -45,17 +51,23 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--count must be at least 1")
     if not 0 <= args.faulty <= args.count:
         raise UsageError("--faulty must be between 0 and --count")
-    scenarios = [random_scenario(n, seed=args.seed, index=k,
-                                 tasks_per_robot=tuple(args.tasks_per_robot),
-                                 first_share=args.first_share, horizon=args.horizon,
-                                 kills=args.kills if k < args.faulty else 0,
-                                 joins=args.joins if k < args.faulty else 0,
-                                 speed=args.speed)
-                 for n in args.robots for k in range(args.count)]
+    if args.inflation_radius and args.map is None:
+        raise UsageError("--inflation-radius needs --map")
+    try:
+        scenarios = [random_scenario(n, seed=args.seed, index=k,
+                                     tasks_per_robot=tuple(args.tasks_per_robot),
+                                     first_share=args.first_share, horizon=args.horizon,
+                                     kills=args.kills if k < args.faulty else 0,
+                                     joins=args.joins if k < args.faulty else 0,
+                                     speed=args.speed, map_file=args.map,
+                                     inflation_radius=args.inflation_radius)
+                     for n in args.robots for k in range(args.count)]
+    except MapError as exc:
+        raise UsageError(str(exc)) from None
     if args.out is None:
         if len(scenarios) != 1:
             raise UsageError(f"{len(scenarios)} scenarios need --out DIR (one file each)")
-        sys.stdout.write(dump_scenarios(scenarios))
+        sys.stdout.write(dump_scenarios(scenarios, map_base=Path.cwd()))
         return 0
     paths = [args.out / f"{s.name}.json" for s in scenarios]
     existing = [p for p in paths if p.exists()]
@@ -64,6 +76,6 @@ def run(args: argparse.Namespace) -> int:
                          f"({len(existing)} file(s) in all)")
     args.out.mkdir(parents=True, exist_ok=True)
     for scenario, path in zip(scenarios, paths):
-        path.write_text(dump_scenarios([scenario]), encoding="utf-8")
+        path.write_text(dump_scenarios([scenario], map_base=args.out), encoding="utf-8")
     print(f"wrote {len(paths)} scenarios to {args.out}", file=sys.stderr)
     return 0

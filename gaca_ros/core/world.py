@@ -6,12 +6,11 @@ A world file is JSON holding one world object or a list of them::
      "tasks": [[x, y], ...], "comm": [[i, k], ...], "costs": [[d, ...], ...]}
 
 Agents and tasks are points (2-D or 3-D, one dimension per world) or objects carrying a
-heterogeneous fleet's fields (speed, capabilities, capacity; requires, duration, window,
-priority); ``costs`` replaces straight lines by given travel distances, and ``map`` (a Nav2
-map_server YAML, relative to the world file) with ``inflation_radius`` by distances through
-the building (docs/maps.md). docs/heterogeneous.md is the contract. ``name``, ``comm`` and
-the rest are optional; unknown top-level keys are kept so other tools can annotate worlds. Validation is strict because every other tool
-(solvers, robots, the oracle) trusts a :class:`World` blindly once it exists.
+heterogeneous fleet's fields (docs/heterogeneous.md, the contract); ``costs`` replaces straight
+lines by given travel distances, ``map`` (a Nav2 map_server YAML relative to the world file)
+and ``inflation_radius`` by distances through the building (docs/maps.md). The rest is
+optional; unknown top-level keys are kept so other tools can annotate worlds. Validation is
+strict because every other tool (solvers, robots, the oracle) trusts a World once it exists.
 """
 
 from __future__ import annotations

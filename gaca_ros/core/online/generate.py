@@ -6,15 +6,19 @@ as a Poisson stream over ``horizon`` (the arrival times of a Poisson process con
 its count are sorted uniform draws, so the count is exact). Optional kills (a robot present
 at that time) and joins (a new robot at a uniform pose) at uniform times in the middle of
 the horizon. Each scenario draws from its own seed ``(seed, n_robots, index)``, so the 17th
-scenario of a 50-scenario set is the same in a 20-scenario set.
+scenario of a 50-scenario set is the same in a 20-scenario set. With a map, starts, tasks and
+joins are placed instead in distinct free cells of its largest region (``free_points``).
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 
 from gaca_ros.core.generate import SIDE_RANGE
 from gaca_ros.core.online.scenario import Join, Kill, Scenario, Task
+from gaca_ros.core.world import MapSource
 
 #: Default length of the release stream (simulated seconds at speed 1, about one side).
 DEFAULT_HORIZON = 40.0
@@ -32,8 +36,11 @@ def random_scenario(
     joins: int = 0,
     speed: float = 1.0,
     name: str | None = None,
+    map_file: str | Path | None = None,
+    inflation_radius: float = 0.0,
 ) -> Scenario:
-    """One scenario; see the module docstring for the protocol."""
+    """One scenario; see the module docstring for the protocol (``map_file``: a map_server
+    YAML the scenario is placed on and names)."""
     if n_robots < 1:
         raise ValueError("n_robots must be at least 1")
     low, high = tasks_per_robot
@@ -66,6 +73,26 @@ def random_scenario(
     victims = rng.permutation(n_robots)[:kills]
     kill_events = tuple(Kill(round(float(rng.uniform(0.2, 0.6) * horizon), 6), int(v))
                         for v in victims)
-    if name is None:
-        name = f"online-a{n_robots}-s{seed}-{index:04d}"
-    return Scenario(name, speed, robots, tasks, kill_events, join_events, round(side, 6))
+    if map_file is None:
+        return Scenario(name or f"online-a{n_robots}-s{seed}-{index:04d}", speed, robots,
+                        tasks, kill_events, join_events, round(side, 6))
+    return _on_map(Scenario(name or f"online-{Path(map_file).stem}-a{n_robots}-s{seed}-"
+                                    f"{index:04d}", speed, robots, tasks, kill_events,
+                            join_events),
+                   MapSource(str(Path(map_file).resolve()), float(inflation_radius)),
+                   int(rng.integers(2**31)))
+
+
+def _on_map(scenario: Scenario, source: MapSource, seed: int) -> Scenario:
+    """The scenario with every start, task and join moved to seeded free points of a map."""
+    from dataclasses import replace
+
+    from gaca_ros.core.maps import map_cost_model
+
+    count = len(scenario.robots) + len(scenario.tasks) + len(scenario.joins)
+    points = [(float(x), float(y)) for x, y in map_cost_model(
+        source.file, source.inflation_radius).free_points(count, seed).tolist()]
+    robots = tuple((r, points.pop(0)) for r, _ in scenario.robots)
+    tasks = tuple(replace(t, position=points.pop(0)) for t in scenario.tasks)
+    joins = tuple(replace(j, start=points.pop(0)) for j in scenario.joins)
+    return replace(scenario, robots=robots, tasks=tasks, joins=joins, map=source)

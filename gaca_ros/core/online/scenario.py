@@ -314,8 +314,11 @@ def load_scenario(path: str | Path) -> Scenario:
     return scenario_from_json(text, source=str(path), base_dir=path.parent)
 
 
-def dump_scenarios(scenarios: Sequence[Scenario]) -> str:
-    """One scenario as a JSON object, several as a list (one scenario per line)."""
-    if len(scenarios) == 1:
-        return json.dumps(scenarios[0].to_dict()) + "\n"
-    return "[\n" + ",\n".join(json.dumps(s.to_dict()) for s in scenarios) + "\n]\n"
+def dump_scenarios(scenarios: Sequence[Scenario], *,
+                   map_base: str | Path | None = None) -> str:
+    """One scenario as a JSON object, several as a list (one scenario per line); a map is
+    named relative to ``map_base`` when given (the folder the JSON goes to)."""
+    texts = [json.dumps(s.to_dict(map_base=map_base)) for s in scenarios]
+    if len(texts) == 1:
+        return texts[0] + "\n"
+    return "[\n" + ",\n".join(texts) + "\n]\n"
