@@ -109,6 +109,7 @@ def test_a_robot_on_the_map_topic_waits_for_a_map_and_routes_round_walls(ros_con
     from rclpy.parameter import Parameter
 
     from gaca_ros.core.maps import make_grid
+    from gaca_ros.core.online.scenario import Task
     from gaca_ros.ros.nodes.fleet_robot import FleetRobotNode
     from gaca_ros.ros.nodes.maps import occupancy_msg
 
@@ -129,6 +130,9 @@ def test_a_robot_on_the_map_topic_waits_for_a_map_and_routes_round_walls(ros_con
         assert isinstance(node.costs, GridCosts)
         node._on_pose(pose)
         assert node.robot is not None
+        node._input("tasks", [Task("in-wall", (2.5, 0.5)), Task("beyond", (4.5, 0.5))])
+        assert node.dropped == {"map": 1, "blocked": 1}  # no robot could ever get there
+        assert set(node.robot.announce(node._now()).knowledge.tasks) == {"beyond"}
         world = node._epoch_world((1, 0), [(0.5, 0.5)], [(4.5, 0.5)])
         assert world.agent_dist[0, 0] == pytest.approx(6 + 2 * 2 ** 0.5)  # via the top row
         route = node._drivable([(0.5, 0.5), (4.5, 0.5)])

@@ -25,6 +25,7 @@ from collections import Counter, deque
 from functools import lru_cache
 from typing import Any, Sequence
 
+import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid as GridMsg
@@ -249,7 +250,7 @@ class FleetRobotNode(Node):
     def _apply(self, kind: str, item: Any, now: float) -> None:
         assert self.robot is not None
         if kind == "tasks":
-            for task in item:
+            for task in filter(self._placeable, item):
                 self.robot.task_released(task, now)
                 if task.id not in self._announced:
                     self._announced.add(task.id)
@@ -376,6 +377,20 @@ class FleetRobotNode(Node):
         if goal != self._goal_shown and goal is not None:
             self._goal_pub.publish(pose_stamped(goal, stamp))
         self._goal_shown = goal
+
+    def _placeable(self, task: Task) -> bool:
+        """A task off the map or in a blocked cell is dropped (counted ``blocked``): no
+        robot could drive there, and every epoch world holding it would be refused."""
+        if not isinstance(self.costs, GridCosts):
+            return True
+        try:
+            self.costs.nodes(np.array([task.position]), [f"task {task.id}"], "tasks")
+        except MapError as exc:
+            self.dropped["blocked"] += 1
+            self.get_logger().warning(f"robot {self.robot_id}: {exc}; task dropped",
+                                      throttle_duration_sec=LOG_THROTTLE)
+            return False
+        return True
 
     def _drivable(self, points: list[Any]) -> list[Any]:
         """The route as the robot drives it: round obstacles on a map (straight lines if
