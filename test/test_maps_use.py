@@ -17,13 +17,14 @@ from PIL import Image
 from test_maps import at, grid_of, write_map
 
 from gaca_ros.cli import main
-from gaca_ros.core.maps import (EuclideanCosts, GridCosts, MapError, costed_world,
-                                grid_from_occupancy, map_cost_model, map_png, map_rgb)
+from gaca_ros.core.maps import (EuclideanCosts, GridCosts, MapError, grid_from_occupancy,
+                                map_cost_model, map_png, map_rgb)
 from gaca_ros.core.maps.render import COLOURS
 from gaca_ros.core.online.legs import Legs
 from gaca_ros.core.online.scenario import ScenarioError, load_scenario, scenario_from_dict
 from gaca_ros.core.online.sim import hindsight_world, run_online, summarize
-from gaca_ros.core.world import WorldError, dump_worlds, load_worlds, make_world
+from gaca_ros.core.world import (WorldError, costed_world, dump_worlds, load_worlds,
+                                 make_world)
 from gaca_ros.ros.protocol.motion import Body
 
 ROOT = Path(__file__).resolve().parents[1]

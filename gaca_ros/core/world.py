@@ -375,6 +375,18 @@ def make_world(
     return world_from_dict(data, max_agents=max_agents, max_tasks=max_tasks)
 
 
+def costed_world(costs: Any, agents: Any, tasks: Any, *, name: str) -> World:
+    """A world of 2-D points whose distances are the cost model ``costs``' (a
+    :class:`~gaca_ros.core.maps.CostModel`); with straight lines it is exactly
+    :func:`make_world`'s (no ``costs`` field), so the paper's numbers stay."""
+    if costs.kind == "euclidean":
+        return make_world(agents, tasks, name=name)
+    points = np.asarray(agents, dtype=float).reshape(-1, 2)
+    targets = np.asarray(tasks, dtype=float).reshape(-1, 2)
+    to_tasks, between = costs.matrices(points, targets)
+    return make_world(points, targets, name=name, costs=np.vstack([to_tasks, between]))
+
+
 def world_from_dict(
     data: Any,
     *,

@@ -20,7 +20,6 @@ import yaml
 
 from gaca_ros.core.maps.grid import GridCosts, Point
 from gaca_ros.core.maps.mapfile import MapError, load_map
-from gaca_ros.core.world import World, make_world
 
 #: Maps (x inflation radii) kept loaded with their distance tables.
 MAP_CACHE = 4
@@ -175,17 +174,6 @@ def world_costs(data: Mapping[str, Any], agents: np.ndarray, tasks: np.ndarray, 
     except MapError as exc:
         raise MapError(f"{where}: {exc}") from None
     return np.vstack([to_tasks, between])
-
-
-def costed_world(model: CostModel, agents: Any, tasks: Any, *, name: str) -> World:
-    """A world of these points whose distances are ``model``'s; with straight lines it is
-    exactly :func:`make_world`'s (no ``costs`` field), so the paper's numbers stay."""
-    if type(model) is EuclideanCosts:
-        return make_world(agents, tasks, name=name)
-    points = np.asarray(agents, dtype=float).reshape(-1, 2)
-    targets = np.asarray(tasks, dtype=float).reshape(-1, 2)
-    to_tasks, between = model.matrices(points, targets)
-    return make_world(points, targets, name=name, costs=np.vstack([to_tasks, between]))
 
 
 def _stamp(path: Path) -> tuple[Any, ...]:

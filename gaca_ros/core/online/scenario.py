@@ -8,13 +8,11 @@ A scenario file is one JSON object::
      "events": [{"time": 40.0, "kill": 3},
                 {"time": 60.0, "join": {"id": 6, "start": [x, y]}}]}
 
-``name``, ``speed`` (default 1) and ``events`` are optional, unknown keys are ignored;
-``map`` (a Nav2 map_server YAML, relative to the scenario file) and ``inflation_radius`` make
-every distance, route and drive go through the building (docs/maps.md). A static
-world file (``agents``/``tasks``, see ``core.world``) is accepted too: robot ``i`` starts at
+``name``, ``speed`` (default 1), ``events`` and ``map`` / ``inflation_radius`` (docs/maps.md)
+are optional, unknown keys ignored. A static world file is accepted too: robot ``i`` starts at
 ``agents[i]``, task ``t<j>`` is ``tasks[j]`` released at 0, no events. Validation is strict and
-every refusal names the scenario and the field, because the simulator, the ROS fleet mode and
-the feeder all trust a :class:`Scenario` once it exists.
+every refusal names the scenario and the field: the simulator, fleet mode and the feeder all
+trust a :class:`Scenario` once it exists.
 """
 
 from __future__ import annotations

@@ -28,12 +28,12 @@ from typing import Any, Mapping, Protocol
 import numpy as np
 
 from gaca_ros.core.interface import AgentState, AllocatorFactory
-from gaca_ros.core.maps import CostModel, EuclideanCosts, costed_world
+from gaca_ros.core.maps import CostModel, EuclideanCosts
 from gaca_ros.core.online.legs import Legs
 from gaca_ros.core.online.robot import (EpochKey, EpochSpec, Knowledge, OnlineRobot,
                                         OnlineSettings, RobotState)
 from gaca_ros.core.online.scenario import Point, Scenario, Task
-from gaca_ros.core.world import World
+from gaca_ros.core.world import World, costed_world
 
 #: Loop passes without the clock moving before a run is declared stuck.
 _MAX_STALLS = 10_000

@@ -11,11 +11,8 @@ Until its first pose the robot says so (throttled) and sends nothing, so nobody 
 in a roster and it bids for nothing. Every rule (epochs, rosters, who keeps which task,
 when a task is done) lives in :class:`~gaca_ros.core.online.OnlineRobot`; this node turns
 messages into its inputs, paces its rounds (:class:`~.gate.RoundGate`) and publishes what
-it answers. A bad message is logged (throttled), counted and dropped.
-
-With a ``map`` (a map_server YAML, or ``topic``: the grid on ``/map``) its epochs are
-costed through the building and its ``gaca/route`` goes through free cells
-(``CostModel.through``); with ``topic`` it joins the fleet once a map has arrived.
+it answers. A bad message is logged (throttled), counted and dropped. With a ``map`` (a
+YAML, or ``topic``: the grid on ``/map``, awaited) epochs and routes go through the building.
 """
 
 from __future__ import annotations
@@ -36,10 +33,9 @@ from std_msgs.msg import String
 from visualization_msgs.msg import MarkerArray
 
 from gaca_ros.wire.codec import CodecError
-from gaca_ros.core.maps import (CostModel, EuclideanCosts, GridCosts, MapError, costed_world,
-                                map_cost_model)
+from gaca_ros.core.maps import CostModel, EuclideanCosts, GridCosts, MapError, map_cost_model
 from gaca_ros.core.online.robot import EpochKey, OnlineRobot, OnlineSettings, RobotState
-from gaca_ros.core.world import World
+from gaca_ros.core.world import World, costed_world
 from gaca_ros.core.online.scenario import Task
 from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
