@@ -36,7 +36,7 @@ from gaca_ros.ros.runner.spec import fleet_nodes
 from gaca_ros.ros.runner.netns import MULTICAST_ROUTE
 from gaca_ros.ros.runner.supervise import FleetProcess, stop_processes
 from gaca_ros.ros.runner.netns import (SUBNET, Host, Isolation, Lan, LanUnavailable, lan_env,
-                                       start_fleet)
+                                       processes_in, start_fleet)
 
 pytestmark = pytest.mark.slow  # namespaces, links and fleets of processes
 
@@ -115,7 +115,29 @@ def lan() -> Iterator[Lan]:
         {namespace_inode(network.switch.netns_fd)}
     with network:
         yield network
-    assert not live_namespaces(inodes), "a namespace of the LAN outlived it"
+    assert not live_namespaces(inodes), \
+        f"a namespace of the LAN outlived it (pid -> namespace: {processes_in(inodes)})"
+
+
+def test_closing_the_lan_waits_until_nothing_is_left_in_its_namespaces(wait_until):
+    """Before: ``close`` dropped the namespaces and returned while a process was still in
+    one (2 of 50 cut-test runs under a CPU hog ended with a namespace outliving the LAN)."""
+    try:
+        network = Lan(1)
+    except LanUnavailable as exc:
+        pytest.skip(f"cannot build hosts from network namespaces on this machine: {exc}")
+    host, = network.hosts
+    inodes = {namespace_inode(host.isolation.netns_fd)}
+    command, fds = host.isolation.command(["sleep", "600"])
+    straggler = subprocess.Popen(command, pass_fds=fds)
+    try:
+        wait_until(lambda: straggler.pid in processes_in(inodes), what="the process inside")
+        network.close()
+        assert not processes_in(inodes) and not live_namespaces(inodes)
+        assert straggler.wait(timeout=10) == -9  # SIGKILL
+    finally:
+        straggler.kill()
+        straggler.wait()
 
 
 def udp_arrives(src: Host, dst: Host) -> bool:

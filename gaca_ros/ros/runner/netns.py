@@ -11,16 +11,19 @@ More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.runner.netns`
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import fcntl
 import ipaddress
 import json
 import os
 import shutil
+import signal
 import socket
 import struct
 import subprocess
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -250,6 +253,34 @@ def _new_namespace() -> Isolation:
     return where
 
 
+#: Seconds :meth:`Lan.close` waits for the processes left in its namespaces to exit.
+NAMESPACE_EXIT = 10.0
+
+
+def processes_in(inodes: set[int]) -> dict[int, int]:
+    """pid -> namespace inode of every process in one of the network namespaces ``inodes``."""
+    found = {}
+    for link in Path("/proc").glob("[0-9]*/ns/net"):
+        try:
+            inode = os.stat(link).st_ino
+        except OSError:  # exited meanwhile
+            continue
+        if inode in inodes:
+            found[int(link.parent.parent.name)] = inode
+    return found
+
+
+def empty_namespaces(inodes: set[int], *, timeout: float) -> None:
+    """SIGKILL whatever is still inside the namespaces ``inodes`` (ours: nothing else can
+    enter a namespace only this process held) until none is left or ``timeout`` passes."""
+    deadline = time.monotonic() + timeout
+    while (left := processes_in(inodes)) and time.monotonic() < deadline:
+        for pid in left:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.kill(pid, signal.SIGKILL)
+        time.sleep(0.05)
+
+
 class Lan:
     """``hosts`` namespaces on one bridge (see the module docstring); a context manager.
 
@@ -319,8 +350,12 @@ class Lan:
                       for a in link.get("addr_info", ()))
 
     def close(self) -> None:
-        """Delete every link, then drop the namespaces (the kernel frees each once its
-        last process has exited too). Safe to call twice."""
+        """Delete every link, drop the namespaces and wait until the kernel has freed them:
+        a process still inside one (a node's child killed with its group, exiting slowly
+        on a loaded machine: seen 2 in 50 cut-test runs under a CPU hog) is killed and
+        waited for, up to :data:`NAMESPACE_EXIT`. Safe to call twice."""
+        wheres = [host.isolation for host in self.hosts] + [self.switch]
+        inodes = {os.fstat(w.netns_fd).st_ino for w in wheres if w.netns_fd is not None}
         for host in self.hosts:
             if self.switch.netns_fd is not None:
                 try:
@@ -330,6 +365,7 @@ class Lan:
             host.isolation.close()
         self.hosts = []
         self.switch.close()
+        empty_namespaces(inodes, timeout=NAMESPACE_EXIT)
 
     def __enter__(self) -> Lan:
         return self
