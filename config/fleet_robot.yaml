@@ -17,4 +17,6 @@
     delivery: at_most_once
     fleet_size: 0
     max_message_bytes: 8388608
+    map: ''
+    inflation_radius: 0.0
     keystore: ''

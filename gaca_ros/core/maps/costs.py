@@ -40,6 +40,15 @@ class CostModel(Protocol):
         """Polyline from ``a`` to ``b`` (``None`` if unreachable)."""
         ...
 
+    def distance(self, a: Point, b: Point) -> float:
+        """Travel distance between two points (``inf`` if unreachable)."""
+        ...
+
+    def through(self, points: Sequence[Point]) -> list[Point]:
+        """The route through ``points`` as driven: legs that would cross an obstacle
+        replaced by their paths."""
+        ...
+
 
 class EuclideanCosts:
     """Straight lines: the paper's homogeneous distance problem, bit for bit ``World``'s."""
@@ -57,12 +66,18 @@ class EuclideanCosts:
     def path(self, a: Point, b: Point) -> list[Point] | None:
         return [a, b]
 
+    def distance(self, a: Point, b: Point) -> float:
+        return math.dist(a, b)
 
-class MatrixCosts:
+    def through(self, points: Sequence[Point]) -> list[Point]:
+        return [(float(x), float(y)) for x, y in points]
+
+
+class MatrixCosts(EuclideanCosts):
     """A given travel-distance matrix: rows the agents then the tasks, columns the tasks.
 
     It knows no geometry, so it serves only the points it was given for (counts checked)
-    and its paths are straight lines.
+    and its paths (and the distances of points between them) are straight lines.
     """
 
     kind = "matrix"
@@ -92,9 +107,6 @@ class MatrixCosts:
                            f"tasks, not {len(agents)} and {len(tasks)}")
         return self.costs[:self.n_agents], self.costs[self.n_agents:]
 
-    def path(self, a: Point, b: Point) -> list[Point] | None:
-        return [a, b]
-
 
 _loaded: OrderedDict[tuple[Any, ...], GridCosts] = OrderedDict()
 
@@ -117,15 +129,9 @@ def map_cost_model(path: str | Path, inflation_radius: float = 0.0) -> GridCosts
     return model
 
 
-def world_costs(data: Mapping[str, Any], agents: np.ndarray, tasks: np.ndarray, *,
-                base_dir: str | Path, where: str = "world") -> np.ndarray | None:
-    """The ``costs`` matrix of a world that names a ``map`` (``None`` if it names none).
-
-    ``data`` is the world object (``map`` relative to ``base_dir``, the world file's folder;
-    ``inflation_radius`` in metres, default 0); ``agents`` and ``tasks`` its parsed points.
-    Rows are the agents then the tasks, columns the tasks, ``inf`` where unreachable: the
-    layout of the ``costs`` field. Refusals name the world, the field or the point.
-    """
+def map_fields(data: Mapping[str, Any], where: str) -> tuple[str, float] | None:
+    """``(map, inflation_radius)`` of a world or scenario object, checked; ``None`` when it
+    names no map. Refuses a radius without a map, a map beside ``costs``, bad values."""
     radius = data.get("inflation_radius")
     if data.get("map") is None:
         if radius is not None:
@@ -140,6 +146,22 @@ def world_costs(data: Mapping[str, Any], agents: np.ndarray, tasks: np.ndarray, 
     if (isinstance(radius, bool) or not isinstance(radius, (int, float))
             or not math.isfinite(radius) or radius < 0):
         raise MapError(f"{where}: field 'inflation_radius' must be a number >= 0 (metres)")
+    return name, float(radius)
+
+
+def world_costs(data: Mapping[str, Any], agents: np.ndarray, tasks: np.ndarray, *,
+                base_dir: str | Path, where: str = "world") -> np.ndarray | None:
+    """The ``costs`` matrix of a world that names a ``map`` (``None`` if it names none).
+
+    ``data`` is the world object (``map`` relative to ``base_dir``, the world file's folder;
+    ``inflation_radius`` in metres, default 0); ``agents`` and ``tasks`` its parsed points.
+    Rows are the agents then the tasks, columns the tasks, ``inf`` where unreachable: the
+    layout of the ``costs`` field. Refusals name the world, the field or the point.
+    """
+    fields = map_fields(data, where)
+    if fields is None:
+        return None
+    name, radius = fields
     for field, points in (("agents", agents), ("tasks", tasks)):
         if np.asarray(points).size and np.asarray(points).shape[-1] != 2:
             raise MapError(f"{where}: maps are 2-D, but field '{field}' holds 3-D points")

@@ -179,6 +179,8 @@ def fleet_specs(scenario_path: Path, directory: Path, config: FleetModeConfig,
              "delivery": config.settings.delivery,
              "fleet_size": config.settings.fleet_size or len(scenario.robots)
              + len(scenario.joins), **timing, **keystore}
+    if scenario.map is not None:  # the robots take the map the sim publishes on /map
+        robot.update({"map": "topic", "inflation_radius": scenario.map.inflation_radius})
     sim = {"scenario_file": str(scenario_path), "time_scale": float(scale),
            "run_dir": str(directory), "robot_parameters": json.dumps(robot),
            "robots_per_process": config.robots_per_process,
