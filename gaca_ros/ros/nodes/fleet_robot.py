@@ -62,8 +62,8 @@ STATE_FLEET = 16
 LOG_THROTTLE = 5.0
 #: Own state texts remembered to recognise their echo on the shared topic.
 ECHO_MEMORY = 16
-#: Seconds of ROS time between two publications of an unchanged route (its first pose,
-#: the robot's, moves).
+#: Seconds of ROS time between two publications of an unchanged route without a map (its
+#: first pose, the robot's, moves).
 PATH_PERIOD = 1.0
 #: States a robot takes per claimed sender and round time (honest: one a round, one per task
 #: done, and a backlog a stalled receiver takes at once; the history holds 4 per robot).
@@ -123,6 +123,7 @@ class FleetRobotNode(Node):
         self._sent_in: tuple[int, int] | None = None  # epoch of the last state sent
         self._echoes: deque[str] = deque(maxlen=ECHO_MEMORY)
         self._route_shown: tuple[str, ...] | None = None
+        self._plan: list[Any] = []  # the points of the route last shown
         self._shown_at = -math.inf
         self._goal_shown: tuple[float, float] | None | bool = False
         self.dropped: Counter[str] = Counter()
@@ -382,17 +383,35 @@ class FleetRobotNode(Node):
         assert robot is not None
         route = tuple(robot.route())
         stamp = self.get_clock().now().to_msg()
-        if route != self._route_shown or now - self._shown_at >= PATH_PERIOD:
-            # on every change, and now and then for the moving start point; not on every
-            # pose, which would be a message storm between the robot and its driver
+        # on every change, and now and then (late subscribers, a bag); not on every pose,
+        # which would be a message storm between the robot and its driver. Without a map a
+        # refresh starts at the moving pose; on a map it repeats the plan as made: a path
+        # planned again from a pose the driver has left behind starts at a corner behind
+        # it, and the driver turned back to it every period (46.9 m driven against 41.7 m
+        # in the simulator). The driver ignores a plan it already has.
+        changed = route != self._route_shown
+        if changed or now - self._shown_at >= PATH_PERIOD:
+            if changed or not isinstance(self.costs, GridCosts):
+                self._plan = self._drivable([self._plan_start(route),
+                                             *(robot.task(t).position for t in route)])
             self._route_shown, self._shown_at = route, now
-            points = self._drivable([robot.position, *(robot.task(t).position for t in route)])
-            self._route_pub.publish(route_path(points, stamp))
-            self._marker_pub.publish(route_markers(self.robot_id, points, stamp))
+            self._route_pub.publish(route_path(self._plan, stamp))
+            self._marker_pub.publish(route_markers(self.robot_id, self._plan, stamp))
         goal = robot.goal()
         if goal != self._goal_shown and goal is not None:
             self._goal_pub.publish(pose_stamped(goal, stamp))
         self._goal_shown = goal
+
+    def _plan_start(self, route: tuple[str, ...]) -> Any:
+        """Where a new plan starts: the pose, or on a map, when a task was done and nothing
+        else changed, that task, which the driver is at (a grid path from another cell may
+        go round an obstacle the other way: the driver turned back)."""
+        assert self.robot is not None
+        shown = self._route_shown or ()
+        if isinstance(self.costs, GridCosts) and route and len(route) < len(shown) and \
+                shown[-len(route):] == route:
+            return self.robot.task(shown[-len(route) - 1]).position
+        return self.robot.position
 
     def _placeable(self, task: Task) -> bool:
         """A task off the map or in a blocked cell is dropped (counted ``blocked``): no

@@ -118,6 +118,7 @@ class FleetSimNode(Node):
         self._created = time.monotonic()
         self._pose_pubs: dict[int, Publisher] = {}
         self._route_subs: list[Subscription] = []
+        self._plans: dict[int, list[tuple[float, float]]] = {}  # robot -> route driven
         self.processes: dict[str, Any] = {}
         self._process_of: dict[int, str] = {}
         self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.sensor())
@@ -196,8 +197,12 @@ class FleetSimNode(Node):
         body = self.bodies.get(robot)
         if body is None:
             return
+        plan = [(p.pose.position.x, p.pose.position.y) for p in msg.poses[1:]]
+        if plan == self._plans.get(robot):
+            return  # the robot showing its route again: the body is on it already
+        self._plans[robot] = plan
         heading = body.waypoints[:1]
-        body.follow([(p.pose.position.x, p.pose.position.y) for p in msg.poses[1:]])
+        body.follow(plan)
         self._round_obstacles(body)
         if body.waypoints[:1] != heading:
             self._publish_pose(body)  # where it turns, so observed paths are exact
