@@ -1,27 +1,77 @@
-"""The heterogeneous protocol against its proven optimum: oracle limits and heuristic quality.
+"""The heterogeneous protocol against its proven optimum: oracle limits and allocator quality.
 
 For each fleet size and objective of ``gaca worlds --protocol hetero`` it runs the MILP
 oracle (HiGHS, ``--time-limit`` per world) and reports how many it proved and the median and
-largest seconds, then, on the proved worlds, greedy insertion and greedy polished by
-``core.objective_moves.improve`` as percent of the optimum (the paper's 100 * opt / cost;
-worlds where a heuristic places fewer tasks than the optimum are counted apart). Figures
-depend on the machine's load: print ``uptime`` with them.
+largest seconds, then, on the proved worlds, each allocator as percent of the optimum (the
+paper's 100 * opt / cost, median / p10): greedy insertion, greedy polished by
+``core.objective_moves.improve``, CBBA, GACA and GACA + exchange + refine. A world where an
+allocator places fewer tasks than the optimum is left out of its percentages and counted
+(``fewer``, per allocator). ``--cache`` keeps oracle answers (JSON lines keyed by world name
+and seed), so a second run, or one with ``--oracle-only`` filling the cache in the
+background, costs only the allocators. Figures depend on the machine's load: it is printed.
 
-    .venv/bin/python scripts/bench_hetero.py --per-size 10 --sizes 3 5 --time-limit 60
+    .venv/bin/python scripts/bench_hetero.py --per-size 200 --sizes 3 5 8 --seed 1 \\
+        --cache /tmp/hetero-oracle-seed1.jsonl
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+from pathlib import Path
+from typing import Callable, Iterator
 
-from gaca_ros.core.generate import hetero_worlds
+from gaca_ros.core.generate import hetero_world
 from gaca_ros.core.metrics import percent_optimality
 from gaca_ros.core.objective_moves import improve
-from gaca_ros.core.schedule import greedy_routes, objective_value
-from gaca_ros.core.world import OBJECTIVES
+from gaca_ros.core.schedule import allocation_problems, greedy_routes, objective_value
+from gaca_ros.core.world import OBJECTIVES, World
 from gaca_ros.oracle import solve_optimal
+from gaca_ros.service import RunSettings, solve
+
+Routes = list[list[int]]
+
+
+def _decentralized(algorithm: str, settings: RunSettings) -> Callable[[World], Routes | None]:
+    def run(world: World) -> Routes | None:
+        result = solve(world, algorithm, settings)
+        return result.routes if result.converged else None
+    return run
+
+
+ALLOCATORS: dict[str, Callable[[World], Routes | None]] = {
+    "greedy": greedy_routes,
+    "greedy+improve": lambda world: improve(world, greedy_routes(world)),
+    "cbba": _decentralized("cbba", RunSettings()),
+    "gaca": _decentralized("gaca", RunSettings()),
+    "gaca+exchange+refine": _decentralized("gaca", RunSettings(exchange=True, refine=True)),
+}
+
+
+def worlds(per_size: int, sizes: list[int], objectives: list[str],
+           seed: int) -> Iterator[tuple[int, str, World]]:
+    """Round-robin over the cells (k first), so a run cut short covers every cell alike."""
+    for k in range(per_size):
+        for size in sizes:
+            for objective in objectives:
+                yield size, objective, hetero_world(size, objective, seed=seed, index=k,
+                                                    name=f"hetero-{objective}-a{size}-{k:04d}")
+
+
+def oracle(world: World, seed: int, time_limit: float, cache: dict[str, dict],
+           path: Path | None) -> dict:
+    key = f"{seed}:{world.name}"
+    if key not in cache:
+        exact = solve_optimal(world, time_limit=time_limit)
+        cache[key] = {"key": key, "cost": exact.cost, "routes": exact.routes,
+                      "optimal": exact.optimal, "seconds": exact.seconds,
+                      "load": os.getloadavg()[0]}
+        if path is not None:
+            with path.open("a") as out:
+                out.write(json.dumps(cache[key]) + "\n")
+    return cache[key]
 
 
 def main() -> None:
@@ -30,40 +80,66 @@ def main() -> None:
     p.add_argument("--sizes", type=int, nargs="+", default=[3, 5])
     p.add_argument("--objectives", nargs="+", default=list(OBJECTIVES), choices=OBJECTIVES)
     p.add_argument("--time-limit", type=float, default=60.0)
+    p.add_argument("--seed", type=int, default=0, help="generator seed (default: 0)")
+    p.add_argument("--cache", type=Path, help="oracle answers, read and appended")
+    p.add_argument("--oracle-only", action="store_true", help="fill the cache, print nothing")
+    p.add_argument("--cached-only", action="store_true",
+                   help="score only the worlds the cache already holds")
+    p.add_argument("--allocators", nargs="+", default=list(ALLOCATORS), choices=ALLOCATORS)
     args = p.parse_args()
-    print(f"load: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-    print(f"{'size':>4} {'objective':>9} {'proved':>7} {'med s':>6} {'max s':>6} "
-          f"{'greedy med/p10':>15} {'improve med/p10':>16} {'fewer':>5}")
-    for size in args.sizes:
-        for objective in args.objectives:
-            worlds = list(hetero_worlds(args.per_size, sizes=(size,), objectives=(objective,)))
-            seconds, scores, fewer = [], {"greedy": [], "improve": []}, 0
-            proved = 0
-            for world in worlds:
-                exact = solve_optimal(world, time_limit=args.time_limit)
-                seconds.append(exact.seconds)
-                if not exact.optimal:
-                    continue
-                proved += 1
-                placed = sum(map(len, exact.routes))
-                routes = greedy_routes(world)
-                for name, found in (("greedy", routes), ("improve", improve(world, routes))):
-                    if sum(map(len, found)) < placed:
-                        fewer += 1
-                        continue
-                    scores[name].append(percent_optimality(objective_value(world, found),
-                                                           exact.cost))
-            cells = [_quality(scores[name]) for name in ("greedy", "improve")]
-            print(f"{size:>4} {objective:>9} {proved:>3}/{len(worlds):<3} "
-                  f"{statistics.median(seconds):>6.1f} {max(seconds):>6.1f} "
-                  f"{cells[0]:>15} {cells[1]:>16} {fewer:>5}")
+    cache: dict[str, dict] = {}
+    if args.cache is not None and args.cache.exists():
+        for line in args.cache.read_text().splitlines():
+            item = json.loads(line)
+            cache[item["key"]] = item
+    cells: dict[tuple[int, str], dict] = {}
+    loads = []
+    for size, objective, world in worlds(args.per_size, args.sizes, args.objectives,
+                                         args.seed):
+        if args.cached_only and f"{args.seed}:{world.name}" not in cache:
+            continue
+        exact = oracle(world, args.seed, args.time_limit, cache, args.cache)
+        if args.oracle_only:
+            continue
+        loads.append(os.getloadavg()[0])
+        cell = cells.setdefault((size, objective), {
+            "n": 0, "proved": 0, "seconds": [], **{name: [] for name in args.allocators},
+            **{f"{name} fewer": 0 for name in args.allocators}})
+        cell["n"] += 1
+        cell["seconds"].append(exact["seconds"])
+        if not exact["optimal"]:
+            continue
+        cell["proved"] += 1
+        placed = sum(map(len, exact["routes"]))
+        for name in args.allocators:
+            found = ALLOCATORS[name](world)
+            if found is None or allocation_problems(world, found):
+                raise SystemExit(f"{name} broke a rule on {world.name}")
+            if sum(map(len, found)) < placed:
+                cell[f"{name} fewer"] += 1
+                continue
+            cell[name].append(percent_optimality(objective_value(world, found), exact["cost"]))
+    if args.oracle_only:
+        return
+    print(f"seed {args.seed}; load (1-min average) while scoring: "
+          f"{min(loads, default=0):.1f}-{max(loads, default=0):.1f} on {os.cpu_count()} "
+          "cores; oracle loads are in the cache")
+    print("| robots | objective | proved | oracle median s | max s | "
+          + " | ".join(f"{name} med / p10 (fewer)" for name in args.allocators) + " |")
+    print("|---" * (5 + len(args.allocators)) + "|")
+    for (size, objective), cell in cells.items():
+        figures = [f"{_quality(cell[name])} ({cell[f'{name} fewer']})"
+                   for name in args.allocators]
+        print(f"| {size} | {objective} | {cell['proved']}/{cell['n']} | "
+              f"{statistics.median(cell['seconds']):.1f} | {max(cell['seconds']):.1f} | "
+              + " | ".join(figures) + " |")
 
 
 def _quality(values: list[float]) -> str:
     if not values:
         return "-"
     ordered = sorted(values)
-    return f"{statistics.median(ordered):.1f}/{ordered[len(ordered) // 10]:.1f}"
+    return f"{statistics.median(ordered):.1f} / {ordered[len(ordered) // 10]:.1f}"
 
 
 if __name__ == "__main__":

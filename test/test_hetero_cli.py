@@ -10,6 +10,7 @@ from hetero_cases import CASES
 
 from gaca_ros.cli import main
 from gaca_ros.core.generate import hetero_world, protocol_worlds, regenerate_world
+from gaca_ros.core.metrics import judge_run
 from gaca_ros.core.schedule import allocation_problems, objective_value
 from gaca_ros.core.world import dump_worlds, load_worlds
 from gaca_ros.oracle.pyvrp_solver import solve_pyvrp
@@ -53,10 +54,21 @@ def test_solve_keeps_the_paper_line_and_adds_the_new_fields(tmp_path, capsys):
     assert line["cost"] == pytest.approx(world.allocation_cost(line["routes"]), abs=1e-8)
 
 
-def test_decentralized_allocators_that_break_a_rule_are_not_converged(case_file, capsys):
-    assert main(["solve", str(case_file), "--algorithm", "cbba"]) == 1
-    line = _lines(capsys)["only-one-robot-can"]
-    assert not line["converged"] and line["cost"] is None and "lacks 'lift'" in line["reason"]
+def test_a_decentralized_run_whose_routes_break_a_rule_is_not_converged():
+    world = CASES["only-one-robot-can"].world  # robot 0 has no lift for task 0
+    verdict = judge_run(world, [[0], [1]], [[0, 1], [0, 1]])
+    assert not verdict.converged and verdict.cost is None
+    assert "robot 0 lacks 'lift' for task 0" in verdict.reason
+
+
+@pytest.mark.parametrize("algorithm", ["gaca", "cbba"])
+def test_decentralized_allocators_solve_every_case(case_file, capsys, algorithm):
+    assert main(["solve", str(case_file), "--algorithm", algorithm, "--exchange",
+                 "--refine"]) == 0
+    for name, line in _lines(capsys).items():
+        world = CASES[name].world
+        assert line["converged"] and allocation_problems(world, line["routes"]) == []
+        assert line["cost"] == pytest.approx(objective_value(world, line["routes"]))
 
 
 def test_pyvrp_maps_distance_worlds_and_refuses_the_others(case_file, capsys):

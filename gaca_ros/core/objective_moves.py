@@ -69,6 +69,12 @@ def pair_gain(world: World, a: int, ra: Sequence[int], b: int, rb: Sequence[int]
     when a new route breaks a rule, never positive unless it is strictly better."""
     before = (route_score(world, a, ra), route_score(world, b, rb))
     after = (route_score(world, a, new_a), route_score(world, b, new_b))
+    return scores_gain(world, before, after)
+
+
+def scores_gain(world: World, before: tuple[float, float],
+                after: tuple[float, float]) -> float:
+    """:func:`pair_gain` of two routes' scores before and after a move (``inf``: broken)."""
     if math.isinf(max(after)):
         return -math.inf
     if world.objective != "makespan":

@@ -218,6 +218,20 @@ def greedy_routes(world: World, routes: Routes | None = None,
     return grown
 
 
+def best_insertion(world: World, agent: int, route: Sequence[int],
+                   block: Sequence[int]) -> tuple[float, int]:
+    """The least :func:`route_score` of ``block`` put into ``route`` whole (in its order)
+    and the position (the first on ties; ``(inf, -1)``: nowhere feasible). GACA's and
+    CBBA's price of a block or a task on a heterogeneous world."""
+    best = (math.inf, -1)
+    route, block = list(route), list(block)
+    for pos in range(len(route) + 1):
+        score = route_score(world, agent, route[:pos] + block + route[pos:])
+        if score < best[0]:
+            best = (score, pos)
+    return best
+
+
 def _best_place(world: World, agent: int, route: list[int], value: float,
                 task: int) -> tuple[float, int]:
     """Least rise of :func:`route_value` over feasible insertions of ``task`` into

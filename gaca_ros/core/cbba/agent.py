@@ -7,7 +7,9 @@ outbid on together with everything it added after that task. Every sender of a r
 judged against the receiver's timestamps as they stood when the round began, and the
 timestamps are merged once, after all of them: the synchronous form of the consensus.
 
-Two scores are offered (``score=``):
+Two scores are offered (``score=``); on a heterogeneous world (``World.homogeneous``
+False) either is the objective's marginal, infeasible insertions excluded
+(:func:`objective_scores`).
 
 More (design notes, measurements): docs/modules.md, ``gaca_ros.core.cbba.agent``.
 """
@@ -25,6 +27,7 @@ import numpy as np
 from gaca_ros.core.algorithms import default_lost_after
 from gaca_ros.core.insertion import MinsumDetours, insertion_geometry
 from gaca_ros.core.interface import UNASSIGNED, AgentState, readonly, validate_state_shape
+from gaca_ros.core.schedule import best_insertion, capable, route_value
 from gaca_ros.core.topology import Adjacency, components, hop_distances, world_adjacency
 from gaca_ros.core.world import World
 
@@ -284,6 +287,30 @@ def discounted_log_gains(
     return gain[best, np.arange(gain.shape[1])], best
 
 
+def objective_scores(world: World, agent: int, path: Sequence[int],
+                     tasks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Best ``(score, position)`` per task on a heterogeneous world: minus the rise of the
+    world's objective when ``agent`` puts the task where that rise is least (makespan: minus
+    the route's new finish, so the robot that would finish first bids highest), ``-inf``
+    where no place keeps every rule (capability, capacity, reach, deadlines), so the task is
+    never bid on."""
+    scores = np.full(len(tasks), -np.inf)
+    positions = np.zeros(len(tasks), dtype=np.int64)
+    cap = world.capacity[agent]
+    if cap is not None and len(path) >= cap:
+        return scores, positions
+    can = capable(world)[agent]
+    before = route_value(world, agent, path)
+    makespan = world.objective == "makespan"
+    for k, task in enumerate(tasks.tolist()):
+        if not can[task]:
+            continue
+        value, pos = best_insertion(world, agent, path, (task,))
+        if pos >= 0:
+            scores[k], positions[k] = (-value if makespan else before - value), pos
+    return scores, positions
+
+
 @lru_cache(maxsize=16)
 def _convergence_windows(adj: Adjacency) -> tuple[int, ...]:
     """Rounds of agreement each agent needs: its component's diameter, at least 1.
@@ -405,8 +432,11 @@ class CbbaAgent:
                          cap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(tasks, score, position)``: every task for the min-sum score (its table holds
         them all anyway), the tasks the capped bid could still win for the discounted one
-        (whose scores cost a table each)."""
+        and on a heterogeneous world (whose scores cost a table or a schedule each)."""
         start, dist = self.world.agent_dist[self.agent_id], self.world.task_dist
+        if not self.world.homogeneous:
+            tasks = np.flatnonzero(cap > floor)
+            return (tasks, *objective_scores(self.world, self.agent_id, self._path, tasks))
         if self._discount is None:
             if self._detours is None:  # first bid, or tasks released since
                 self._detours = MinsumDetours(start, dist, self._path)

@@ -11,7 +11,9 @@ block's first task (the root ``r``):
   at the far end); the victim keeps the prefix.
 
 The candidate table depends only on the committed allocation, so the proposer and every
-receiver that validates the proposal use the very same table and arithmetic.
+receiver that validates the proposal use the very same table and arithmetic. On a
+heterogeneous world the rows are priced by ``core.gaca.hetero`` instead (the block may go
+inside the route, a single task may be claimed).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import numpy as np
 
 from gaca_ros.core.gaca.allocation import Allocation, Groups, write_runs
 from gaca_ros.core.gaca.config import GacaConfig
+from gaca_ros.core.gaca.hetero import Prices, Pricing
 from gaca_ros.core.world import World
 
 
@@ -45,6 +48,9 @@ class Action:
     ``source`` is the unassigned group id (claims) or the victim agent (steals); ``cut``
     is the victim's first task that changes hands (``-1`` for claims); ``bid`` is the
     paper's ``b`` and ``connection`` the travel distance from the agent's tail to the root.
+    On a heterogeneous world ``position`` is where the block enters the agent's route and
+    ``merit`` what consensus ranks it by (``core.gaca.hetero``); the paper's actions append
+    (``-1``) and rank by Phi.
     """
 
     kind: Kind
@@ -54,6 +60,8 @@ class Action:
     cut: int
     bid: float
     connection: float
+    position: int = -1
+    merit: float = 0.0
 
     @property
     def root(self) -> int:
@@ -88,10 +96,14 @@ class CandidateTable:
             blocks.append(block)
 
         dist = world.task_dist
+        hetero = not world.homogeneous
         for gid, run in sorted(alloc.runs.items(), reverse=True):
             add(Kind.FULL_CLAIM, run, gid, -1, -1, 0.0)
             if len(run) > 1:
                 add(Kind.FULL_CLAIM, run[::-1], gid, -1, -1, 0.0)
+            if hetero:  # feasibility may leave any one task of a group as all that fits
+                for task in run if len(run) > 1 else ():
+                    add(Kind.SPLIT_CLAIM, (task,), gid, -1, -1, 0.0)
             for p in range(1, len(run) - 1):
                 add(Kind.SPLIT_CLAIM, run[p:], gid, -1, -1,
                     self._split_cost(gid, run[p - 1], dist[run[p - 1], run[p]]))
@@ -120,6 +132,8 @@ class CandidateTable:
         self.owners = np.asarray(owners, dtype=np.int64)
         self.extras = np.asarray(extras, dtype=float)
         self.blocks = blocks
+        self.pricing = None if world.homogeneous else Pricing(world, alloc.routes, blocks,
+                                                              self.owners, self.cuts)
 
     @cached_property
     def _endpoints(self) -> tuple[np.ndarray, np.ndarray]:
@@ -132,9 +146,10 @@ class CandidateTable:
         return np.asarray(ends, dtype=np.int64), np.asarray(ids, dtype=np.int64)
 
     def _split_cost(self, gid: int, residual_end: int, severed: float) -> float:
-        """c_split for leaving a residual whose free end (at the cut) is ``residual_end``."""
+        """c_split for leaving a residual whose free end (at the cut) is ``residual_end``
+        (0 on a heterogeneous world, whose bids price the route the block goes into)."""
         mode = self.config.c_split
-        if mode == "zero":
+        if mode == "zero" or not self.world.homogeneous:
             return 0.0
         if mode == "severed":
             return float(severed)
@@ -176,10 +191,22 @@ class CandidateTable:
                       int(self.sources[row]), int(self.cuts[row]), float(bid),
                       float(connection))
 
+    def _priced_action(self, row: int, agent: int, prices: Prices) -> Action:
+        return Action(Kind(int(self.kinds[row])), agent, self.blocks[row],
+                      int(self.sources[row]), int(self.cuts[row]), float(prices.bids[row]),
+                      0.0, int(prices.positions[row]), float(prices.merits[row]))
+
     def best_action(self, agent: int) -> Action | None:
-        """Phase 1: the agent's chosen action, or None when nothing satisfies b < y."""
+        """Phase 1: the agent's chosen action, or None when nothing satisfies b < y (on a
+        heterogeneous world: nothing fits, and no steal improves the pair)."""
         if not self.blocks:
             return None
+        if self.pricing is not None:
+            prices = self.pricing.prices(agent)
+            if not prices.valid.any():
+                return None
+            row = int(np.argmin(np.where(prices.valid, prices.bids, np.inf)))
+            return self._priced_action(row, agent, prices)
         bids, connection, valid = self.score(agent)
         if not valid.any():
             return None
@@ -197,6 +224,9 @@ class CandidateTable:
         row = self.index.get((source, block[0], block[-1]))
         if row is None or self.blocks[row] != block:
             return None
+        if self.pricing is not None:
+            prices = self.pricing.prices(agent)
+            return self._priced_action(row, agent, prices) if prices.valid[row] else None
         bids, connection, valid = self.score(agent)
         if not valid[row]:
             return None
@@ -208,10 +238,15 @@ def apply_action(world: World, groups: Groups, alloc: Allocation, action: Action
     """The ``(z, o, y)`` lists after ``action``: the agent's proposal (paper Phase 1)."""
     z, o, y = alloc.z.copy(), alloc.o.copy(), alloc.y.copy()
     block = np.asarray(action.block, dtype=np.int64)
-    start = len(alloc.routes[action.agent])
+    route = alloc.routes[action.agent]
+    start = len(route) if action.position < 0 else action.position
     z[block] = action.agent
     o[block] = start + np.arange(block.size)
-    if config.bid_storage == "edge":
+    if route[start:]:  # the block went inside the route: the tasks after it move down
+        o[list(route[start:])] += block.size
+    if not world.homogeneous:
+        y[block] = max(action.bid, 0.0)  # a record only: hetero prices read the routes
+    elif config.bid_storage == "edge":
         y[block[0]] = action.connection
         y[block[1:]] = world.task_dist[block[:-1], block[1:]]
     elif config.bid_storage == "action":

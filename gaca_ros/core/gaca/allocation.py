@@ -20,6 +20,7 @@ from functools import cached_property
 import numpy as np
 
 from gaca_ros.core.gaca.grouping import group_tasks
+from gaca_ros.core.gaca.hetero import grouping_distances
 from gaca_ros.core.world import World
 
 
@@ -32,9 +33,11 @@ class Groups:
 
     @classmethod
     def of(cls, world: World, grouping: str = "tasks") -> "Groups":
-        """Steps 1-4 (``grouping="tasks"``) or cut at robot starts as well (``"agents"``)."""
+        """Steps 1-4 (``grouping="tasks"``) or cut at robot starts as well (``"agents"``);
+        on a heterogeneous world two tasks no robot can do together are never linked."""
         starts = world.agent_dist if grouping == "agents" else None
-        paths = tuple(tuple(p) for p in group_tasks(world.task_dist, starts))
+        dist = world.task_dist if world.homogeneous else grouping_distances(world)
+        paths = tuple(tuple(p) for p in group_tasks(dist, starts))
         group_of = np.empty(world.n_tasks, dtype=np.int64)
         for g, path in enumerate(paths):
             group_of[list(path)] = g

@@ -125,9 +125,13 @@ class Proposal:
         return entry[0], entry[1]
 
     def phi(self, world: World, mode: str, base_phi: float) -> float:
-        """Total allocation cost of this sender's lists (paper's Phi)."""
+        """Total allocation cost of this sender's lists (paper's Phi); on a heterogeneous
+        world the action's merit (``core.gaca.hetero``: a claim's bid, a steal's change of
+        the objective), ``base_phi`` being 0 there."""
         if self.action is None:
             return base_phi
+        if not world.homogeneous:
+            return self.action.merit
         if mode == "priced" and not self.action.kind.is_steal:
             return base_phi + self.action.bid
         return base_phi + phi_change(world, self.base, self.action, self.entries, mode)
@@ -264,7 +268,7 @@ def resolve(world: World, base: Allocation, proposals: list[Proposal],
     z, o, y = base.z.copy(), base.o.copy(), base.y.copy()
     resolved: set[int] = set()
     winners: list[int] = []
-    base_phi = base.phi(world, config.phi)
+    base_phi = base.phi(world, config.phi) if world.homogeneous else 0.0
     for component in conflict_components(proposals):
         for win in select_winners(component, world, config, base_phi):
             _write(win.delta, z, o, y)

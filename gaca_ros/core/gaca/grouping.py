@@ -25,7 +25,9 @@ def nearest_neighbor_edges(dist: np.ndarray) -> set[Edge]:
     """Step 1: each task links to its nearest other task; mutual picks merge into one edge.
 
     ``np.argmin`` returns the first minimum, so equidistant neighbours resolve to the
-    lowest index, which also rules out nearest-neighbour cycles longer than two.
+    lowest index, which also rules out nearest-neighbour cycles longer than two. An
+    infinite distance is no link: a task whose every neighbour is that far stays alone (a
+    heterogeneous world's pairs no robot can do together, ``core.gaca.hetero``).
     """
     n = dist.shape[0]
     if n < 2:
@@ -33,7 +35,7 @@ def nearest_neighbor_edges(dist: np.ndarray) -> set[Edge]:
     masked = dist.astype(float, copy=True)
     np.fill_diagonal(masked, np.inf)
     nearest = np.argmin(masked, axis=1)
-    return {_edge(j, int(k)) for j, k in enumerate(nearest)}
+    return {_edge(j, int(k)) for j, k in enumerate(nearest) if np.isfinite(masked[j, k])}
 
 
 def _adjacency(n: int, edges: set[Edge]) -> list[set[int]]:
@@ -65,7 +67,8 @@ def resolve_conflicts(edges: set[Edge], dist: np.ndarray) -> set[Edge]:
         for v in (a, b):
             if adj[v]:
                 continue
-            ends = [u for u in range(n) if u != v and len(adj[u]) == 1]
+            ends = [u for u in range(n) if u != v and len(adj[u]) == 1
+                    and np.isfinite(dist[v, u])]
             if ends:
                 u = min(ends, key=lambda t: (dist[v, t], t))
                 edges.add(_edge(u, v))
