@@ -212,4 +212,8 @@ def _run(world: World, model: _Model, threads: int, deadline: float,
     if any(route_problem(world, k, r) for k, r in enumerate(routes)) or \
             len({t for r in routes for t in r}) != len(chosen):
         raise RuntimeError(f"MILP returned an infeasible allocation of {world.name}")
+    if cutoff is not None and objective_value(world, routes) >= cutoff:
+        # HiGHS 1.16 answers "optimal" with a solution above objective_bound when the bound
+        # pruned every better one: then nothing beats the incumbent
+        return None, status == pulp.LpSolutionOptimal
     return routes, status == pulp.LpSolutionOptimal
