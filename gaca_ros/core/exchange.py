@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -25,7 +26,7 @@ import numpy as np
 
 from gaca_ros.core.insertion import slot_costs
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator
-from gaca_ros.core.objective_moves import best_pair_move, pair_gain
+from gaca_ros.core.objective_moves import best_pair_move, best_placing_move, pair_gain
 from gaca_ros.core.refine import refine_route
 from gaca_ros.core.topology import Adjacency, world_adjacency
 from gaca_ros.core.world import World
@@ -303,15 +304,29 @@ def propose(world: World, routes: Sequence[Sequence[int]], agent: int,
 
 def _propose_scored(world: World, routes: Sequence[Sequence[int]], agent: int,
                     near: Sequence[int], limit: int) -> tuple[Move, ...]:
-    """:func:`propose` for a heterogeneous world: each partner's best relocation or swap
-    priced by the world's objective, feasibility kept (``core.objective_moves``)."""
+    """:func:`propose` for a heterogeneous world: with each partner, the cheapest move that
+    places a task no route holds, else the best move priced by the world's objective,
+    feasibility kept (``core.objective_moves``); placing moves first (more placed is better,
+    ``schedule.allocation_key``)."""
+    free = unplaced(world, routes)
     found = []
     for b in near:
+        if free:
+            gain, new = best_placing_move(world, agent, routes[agent], b, routes[b], free)
+            if new is not None:
+                found.append((-1, -gain, b, new))
+                continue
         gain, new = best_pair_move(world, agent, routes[agent], b, routes[b])
         if new is not None and gain > EPS:
-            found.append((-gain, b, new))
-    found.sort(key=lambda item: (item[0], item[1]))
-    return tuple(Move(agent, b, new[0], new[1]) for _, b, new in found[:limit])
+            found.append((0, -gain, b, new))
+    found.sort(key=lambda item: item[:3])
+    return tuple(Move(agent, b, new[0], new[1]) for *_, b, new in found[:limit])
+
+
+def unplaced(world: World, routes: Sequence[Sequence[int]]) -> list[int]:
+    """The tasks no route holds (a heterogeneous world may leave some out)."""
+    held = {t for r in routes for t in r}
+    return [t for t in range(world.n_tasks) if t not in held]
 
 
 def _swap_back(priced: tuple[float, Routes | None]) -> tuple[float, Routes | None]:
@@ -322,25 +337,46 @@ def _swap_back(priced: tuple[float, Routes | None]) -> tuple[float, Routes | Non
 
 def saving(world: World, routes: Sequence[Sequence[int]], move: Move) -> float | None:
     """How much ``move`` shortens ``routes``; ``None`` unless it is valid: two different
-    agents, the same tasks before and after, and a saving above :data:`EPS`."""
+    agents, the same tasks before and after, and a saving above :data:`EPS`. On a
+    heterogeneous world the change of its objective, and a move may also add one task no
+    route holds (:func:`placed_by`; any feasible such move is valid, whatever it costs)."""
     a, b = move.agent, move.partner
     if a == b or not (0 <= b < len(routes)):
         return None
-    if sorted(move.mine + move.theirs) != sorted(tuple(routes[a]) + tuple(routes[b])):
+    placing = placed_by(world, routes, move)
+    if placing is None and sorted(move.mine + move.theirs) != sorted(tuple(routes[a])
+                                                                     + tuple(routes[b])):
         return None
     if not world.homogeneous:  # priced by the objective; -inf when a rule would break
         gain = pair_gain(world, a, routes[a], b, routes[b], move.mine, move.theirs)
-        return gain if gain > EPS else None
+        return gain if gain > (-math.inf if placing is not None else EPS) else None
     gain = (world.route_cost(a, routes[a]) + world.route_cost(b, routes[b])
             - world.route_cost(a, move.mine) - world.route_cost(b, move.theirs))
     return gain if gain > EPS else None
 
 
+def placed_by(world: World, routes: Sequence[Sequence[int]], move: Move) -> int | None:
+    """The task ``move`` adds to its two routes when it holds theirs plus exactly one task
+    no route holds (a heterogeneous world's placing move), else ``None``."""
+    if world.homogeneous:
+        return None
+    before = tuple(routes[move.agent]) + tuple(routes[move.partner])
+    after = move.mine + move.theirs
+    extra = set(after) - set(before)
+    if len(after) != len(before) + 1 or len(set(after)) != len(after) or len(extra) != 1:
+        return None
+    task = extra.pop()
+    if not 0 <= task < world.n_tasks or any(task in r for r in routes):
+        return None
+    return task
+
+
 def resolve(world: World, routes: Routes, moves: Mapping[int, Sequence[Move]],
             participants: frozenset[int]) -> tuple[Routes, list[Move]]:
-    """One iteration's commit: the valid proposals of every agent by decreasing saving
-    (ties: lower proposer, then its own order), each accepted unless a route it touches was
-    already touched; the new routes and the accepted moves."""
+    """One iteration's commit: the valid proposals of every agent, those placing a task
+    first (a heterogeneous world's, by :func:`placed_by`), then by decreasing saving (ties:
+    lower proposer, then its own order), each accepted unless a route it touches was already
+    touched or the task it places already placed; the new routes and the accepted moves."""
     priced = []
     for agent in sorted(moves):
         for rank, move in enumerate(moves[agent]):
@@ -348,13 +384,17 @@ def resolve(world: World, routes: Routes, moves: Mapping[int, Sequence[Move]],
                 continue
             gain = saving(world, routes, move)
             if gain is not None:
-                priced.append((-gain, agent, rank, move))
+                placing = placed_by(world, routes, move)
+                priced.append((placing is None, -gain, agent, rank, placing, move))
     new = list(routes)
     touched: set[int] = set()
+    placed: set[int] = set()
     accepted = []
-    for *_, move in sorted(priced, key=lambda item: item[:3]):
-        if move.agent in touched or move.partner in touched:
+    for *_, placing, move in sorted(priced, key=lambda item: item[:4]):
+        if move.agent in touched or move.partner in touched or placing in placed:
             continue
+        if placing is not None:
+            placed.add(placing)
         touched |= {move.agent, move.partner}
         new[move.agent], new[move.partner] = move.mine, move.theirs
         accepted.append(move)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-from gaca_ros.core.schedule import greedy_routes, route_score
+from gaca_ros.core.schedule import best_insertion, greedy_routes, route_score
 from gaca_ros.core.world import World
 
 #: A move must gain more than this (float noise cannot cause cycling).
@@ -86,23 +86,32 @@ def scores_gain(world: World, before: tuple[float, float],
 
 
 def _candidates(ra: tuple[int, ...], rb: tuple[int, ...]) -> list[Pair]:
-    """Every single-task relocation either way and every swap (in place) of the pair."""
+    """Every relocation of a segment of 1-3 tasks either way (in either orientation), every
+    swap (in place) and every tail exchange (2-opt*: ``ra[:i] + rb[j:]``, ``rb[:j] +
+    ra[i:]``) of the pair."""
     out: list[Pair] = []
     for src, dst, flip in ((ra, rb, False), (rb, ra, True)):
-        for i, task in enumerate(src):
-            rest = src[:i] + src[i + 1:]
-            for p in range(len(dst) + 1):
-                moved = dst[:p] + (task,) + dst[p:]
-                out.append((moved, rest) if flip else (rest, moved))
+        for length in range(1, min(_SEGMENT, len(src)) + 1):
+            for i in range(len(src) - length + 1):
+                piece, rest = src[i:i + length], src[:i] + src[i + length:]
+                for seg in (piece, piece[::-1]) if length > 1 else (piece,):
+                    for p in range(len(dst) + 1):
+                        moved = dst[:p] + seg + dst[p:]
+                        out.append((moved, rest) if flip else (rest, moved))
     for i, u in enumerate(ra):
         for j, v in enumerate(rb):
             out.append((ra[:i] + (v,) + ra[i + 1:], rb[:j] + (u,) + rb[j + 1:]))
+    for i in range(len(ra) + 1):
+        for j in range(len(rb) + 1):
+            if (i, j) != (len(ra), len(rb)):  # (0, 0): the robots trade whole routes
+                out.append((ra[:i] + rb[j:], rb[:j] + ra[i:]))
     return out
 
 
 def best_pair_move(world: World, a: int, ra: Sequence[int], b: int,
                    rb: Sequence[int]) -> tuple[float, Pair | None]:
-    """The best relocation or swap between routes ``ra`` and ``rb``, both then refined:
+    """The best move of :func:`_candidates` between routes ``ra`` and ``rb``, both then
+    refined:
     ``(gain, (new ra, new rb))``, or ``(0, None)`` when none gains."""
     ra, rb = tuple(ra), tuple(rb)
     best: tuple[float, Pair | None] = (EPS, None)
@@ -112,6 +121,45 @@ def best_pair_move(world: World, a: int, ra: Sequence[int], b: int,
             best = (gain, (new_a, new_b))
     if best[1] is None:
         return 0.0, None
+    new = (tuple(refine_scored(world, a, best[1][0])), tuple(refine_scored(world, b,
+                                                                           best[1][1])))
+    return pair_gain(world, a, ra, b, rb, *new), new
+
+
+def _placements(world: World, a: int, ra: tuple[int, ...], b: int, rb: tuple[int, ...],
+                task: int) -> list[Pair]:
+    """The pair with ``task`` put into one route where it fits best, that route as it is or
+    after one of its tasks moved to the other route's best place (making room: capacity,
+    time before a deadline, a capability only it has)."""
+    out: list[Pair] = []
+    for src_agent, src, dst_agent, dst, flip in ((a, ra, b, rb, False), (b, rb, a, ra, True)):
+        options = [(src, dst)]
+        for i, moved in enumerate(src):
+            _, pos = best_insertion(world, dst_agent, dst, (moved,))
+            if pos >= 0:
+                options.append((src[:i] + src[i + 1:], dst[:pos] + (moved,) + dst[pos:]))
+        for rest, other in options:
+            _, pos = best_insertion(world, src_agent, rest, (task,))
+            if pos >= 0:
+                grown = rest[:pos] + (task,) + rest[pos:]
+                out.append((other, grown) if flip else (grown, other))
+    return out
+
+
+def best_placing_move(world: World, a: int, ra: Sequence[int], b: int, rb: Sequence[int],
+                      free: Sequence[int]) -> tuple[float, Pair | None]:
+    """The cheapest way to put one task of ``free`` (in no route) into routes ``ra`` and
+    ``rb`` (:func:`_placements`), both then refined: ``(gain, (new ra, new rb))`` (the gain
+    is usually negative: placing a task costs), or ``(-inf, None)`` when none fits."""
+    ra, rb = tuple(ra), tuple(rb)
+    best: tuple[float, Pair | None] = (-math.inf, None)
+    for task in free:
+        for new_a, new_b in _placements(world, a, ra, b, rb, task):
+            gain = pair_gain(world, a, ra, b, rb, new_a, new_b)
+            if gain > best[0]:
+                best = (gain, (new_a, new_b))
+    if best[1] is None:
+        return best
     new = (tuple(refine_scored(world, a, best[1][0])), tuple(refine_scored(world, b,
                                                                            best[1][1])))
     return pair_gain(world, a, ra, b, rb, *new), new

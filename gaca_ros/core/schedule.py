@@ -90,12 +90,23 @@ def route_value(world: World, agent: int, route: Sequence[int]) -> float:
     return finish[-1] if finish else 0.0
 
 
+#: Route scores kept per world (:func:`route_score`); the memo is emptied when full.
+SCORE_MEMO = 1 << 18
+
+
 def route_score(world: World, agent: int, route: Sequence[int]) -> float:
     """:func:`route_value` of a feasible route, ``inf`` for an infeasible one: what local
-    searches minimise, so no move can make a route infeasible."""
-    if route_problem(world, agent, route) is not None:
-        return math.inf
-    return route_value(world, agent, route)
+    searches minimise, so no move can make a route infeasible. Memoised on the world: the
+    searches and auctions price the same routes many times over."""
+    memo: dict[tuple[int, tuple[int, ...]], float] | None = world.__dict__.get("_route_scores")
+    if memo is None or len(memo) >= SCORE_MEMO:
+        memo = world.__dict__["_route_scores"] = {}
+    key = (agent, tuple(route))
+    score = memo.get(key)
+    if score is None:
+        score = memo[key] = (math.inf if route_problem(world, agent, route) is not None
+                             else route_value(world, agent, route))
+    return score
 
 
 def combine(world: World, values: Sequence[float]) -> float:
