@@ -27,8 +27,10 @@ EPS = 1e-9
 #: For makespan, a saving on the pair's summed finishes counts at this weight below any
 #: saving on its later finish.
 _TIE_WEIGHT = 1e-6
-#: Longest segment or-opt moves within a route.
+#: Longest segment or-opt moves within a route, and relocations between two move.
 _SEGMENT = 3
+#: Longest segments two routes trade (a cross exchange; a swap is two of one task).
+_CROSS = 4
 
 Pair = tuple[tuple[int, ...], tuple[int, ...]]
 
@@ -87,8 +89,8 @@ def scores_gain(world: World, before: tuple[float, float],
 
 def _candidates(ra: tuple[int, ...], rb: tuple[int, ...]) -> list[Pair]:
     """Every relocation of a segment of 1-3 tasks either way (in either orientation), every
-    swap (in place) and every tail exchange (2-opt*: ``ra[:i] + rb[j:]``, ``rb[:j] +
-    ra[i:]``) of the pair."""
+    trade of two segments of 0-4 tasks in place (a cross exchange; a swap is 1 and 1) and
+    every tail exchange (2-opt*: ``ra[:i] + rb[j:]``, ``rb[:j] + ra[i:]``) of the pair."""
     out: list[Pair] = []
     for src, dst, flip in ((ra, rb, False), (rb, ra, True)):
         for length in range(1, min(_SEGMENT, len(src)) + 1):
@@ -98,9 +100,11 @@ def _candidates(ra: tuple[int, ...], rb: tuple[int, ...]) -> list[Pair]:
                     for p in range(len(dst) + 1):
                         moved = dst[:p] + seg + dst[p:]
                         out.append((moved, rest) if flip else (rest, moved))
-    for i, u in enumerate(ra):
-        for j, v in enumerate(rb):
-            out.append((ra[:i] + (v,) + ra[i + 1:], rb[:j] + (u,) + rb[j + 1:]))
+    for i in range(len(ra) + 1):  # segments of up to _CROSS tasks trade places
+        for j in range(i, min(i + _CROSS, len(ra)) + 1):
+            for k in range(len(rb) + 1):
+                for m in range(k + (i == j), min(k + _CROSS, len(rb)) + 1):
+                    out.append((ra[:i] + rb[k:m] + ra[j:], rb[:k] + ra[i:j] + rb[m:]))
     for i in range(len(ra) + 1):
         for j in range(len(rb) + 1):
             if (i, j) != (len(ra), len(rb)):  # (0, 0): the robots trade whole routes
