@@ -24,7 +24,8 @@ from visualization_msgs.msg import MarkerArray  # noqa: E402
 from gaca_ros.wire import codec  # noqa: E402
 from gaca_ros.wire.codec import WorldMessage  # noqa: E402
 from gaca_ros.core.algorithms import ALGORITHMS  # noqa: E402
-from gaca_ros.core.generate import random_world  # noqa: E402
+from gaca_ros.core.generate import hetero_world, random_world  # noqa: E402
+from gaca_ros.core.schedule import objective_value  # noqa: E402
 from gaca_ros.core.simulator import simulate  # noqa: E402
 from gaca_ros.core.world import dump_worlds  # noqa: E402
 from gaca_ros.lab.records import read_records  # noqa: E402
@@ -130,6 +131,32 @@ def test_robots_coordinator_and_oracle_allocate_like_the_simulator(
             [tuple(last.tasks[t]) for t in route]
     markers = listener.got[topics.MARKERS][-1].markers
     assert len([m for m in markers if m.ns == "routes"]) == 3
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_robots_allocate_heterogeneous_worlds_like_the_simulator(
+        executor, spin_until, ros_context, tmp_path, algorithm):
+    worlds = [hetero_world(3, objective, seed=5, index=k, name=f"het-{objective}-{k}")
+              for k, objective in enumerate(("distance", "time", "makespan"))]
+    (tmp_path / "worlds.json").write_text(dump_worlds(worlds))
+    add(executor, *(RobotNode(i, context=ros_context) for i in range(3)))
+    add(executor, OracleNode(context=ros_context, parameter_overrides=overrides(
+        log_path=str(tmp_path / "oracle.jsonl"), nice=0)))
+    coordinator, = add(executor, CoordinatorNode(
+        context=ros_context, parameter_overrides=overrides(
+            worlds_file=str(tmp_path / "worlds.json"), out=str(tmp_path / "r.jsonl"),
+            algorithms=algorithm, summary_path=str(tmp_path / "summary.json"))))
+    spin_until(coordinator.done.done)
+    assert coordinator.exit_code == 0
+    by_label = {(r.world, r.algorithm): r for r in read_records(tmp_path / "r.jsonl")}
+    for world in worlds:
+        sim = simulate(world, algorithm)
+        ros = next(r for (w, label), r in by_label.items()
+                   if w == world.name and label != "milp")
+        assert sim.converged and (ros.routes, ros.iterations, ros.converged) == \
+            (sim.routes, sim.iterations, sim.converged)
+        assert sim.cost == objective_value(world, sim.routes)
+        assert ros.cost == pytest.approx(sim.cost, abs=1e-8)  # records keep 9 decimals
 
 
 def test_robot_drops_bad_messages_counts_them_and_reports_a_lost_peer(executor, spin_until,
