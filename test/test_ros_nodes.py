@@ -88,14 +88,10 @@ class Listener:
         return self.node.create_publisher(String, topic, profile)
 
 
-@pytest.mark.parametrize("algorithm", ALGORITHMS)
-def test_robots_coordinator_and_oracle_allocate_like_the_simulator(
-        executor, spin_until, ros_context, tmp_path, algorithm):
-    worlds = [random_world(3, 7, seed=s, name=f"nodes-{s}") for s in range(2)]
+def _run_team(executor, spin_until, ros_context, tmp_path, worlds, algorithm):
+    """Three robot nodes, an oracle and a coordinator allocate ``worlds``: the robots and
+    the records by (world, label)."""
     (tmp_path / "worlds.json").write_text(dump_worlds(worlds))
-    listener = Listener(executor, ros_context, [
-        (topics.MARKERS, MarkerArray, qos.latched()),
-        *((topics.route_topic(i), PathMsg, qos.latched()) for i in range(3))])
     robots = add(executor, *(RobotNode(i, context=ros_context) for i in range(3)))
     add(executor, OracleNode(context=ros_context, parameter_overrides=overrides(
         log_path=str(tmp_path / "oracle.jsonl"), nice=0)))
@@ -105,9 +101,19 @@ def test_robots_coordinator_and_oracle_allocate_like_the_simulator(
             algorithms=algorithm, summary_path=str(tmp_path / "summary.json"))))
     spin_until(coordinator.done.done)
     assert coordinator.exit_code == 0
-    records = read_records(tmp_path / "r.jsonl")
+    return robots, {(r.world, r.algorithm): r for r in read_records(tmp_path / "r.jsonl")}
+
+
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+def test_robots_coordinator_and_oracle_allocate_like_the_simulator(
+        executor, spin_until, ros_context, tmp_path, algorithm):
+    worlds = [random_world(3, 7, seed=s, name=f"nodes-{s}") for s in range(2)]
+    listener = Listener(executor, ros_context, [
+        (topics.MARKERS, MarkerArray, qos.latched()),
+        *((topics.route_topic(i), PathMsg, qos.latched()) for i in range(3))])
+    robots, by_label = _run_team(executor, spin_until, ros_context, tmp_path, worlds,
+                                 algorithm)
     assert (tmp_path / "r.csv").exists()
-    by_label = {(r.world, r.algorithm): r for r in records}
     for world in worlds:
         sim = simulate(world, algorithm)
         ros = next(r for (w, label), r in by_label.items()
@@ -138,17 +144,7 @@ def test_robots_allocate_heterogeneous_worlds_like_the_simulator(
         executor, spin_until, ros_context, tmp_path, algorithm):
     worlds = [hetero_world(3, objective, seed=5, index=k, name=f"het-{objective}-{k}")
               for k, objective in enumerate(("distance", "time", "makespan"))]
-    (tmp_path / "worlds.json").write_text(dump_worlds(worlds))
-    add(executor, *(RobotNode(i, context=ros_context) for i in range(3)))
-    add(executor, OracleNode(context=ros_context, parameter_overrides=overrides(
-        log_path=str(tmp_path / "oracle.jsonl"), nice=0)))
-    coordinator, = add(executor, CoordinatorNode(
-        context=ros_context, parameter_overrides=overrides(
-            worlds_file=str(tmp_path / "worlds.json"), out=str(tmp_path / "r.jsonl"),
-            algorithms=algorithm, summary_path=str(tmp_path / "summary.json"))))
-    spin_until(coordinator.done.done)
-    assert coordinator.exit_code == 0
-    by_label = {(r.world, r.algorithm): r for r in read_records(tmp_path / "r.jsonl")}
+    _, by_label = _run_team(executor, spin_until, ros_context, tmp_path, worlds, algorithm)
     for world in worlds:
         sim = simulate(world, algorithm)
         ros = next(r for (w, label), r in by_label.items()
