@@ -11,9 +11,8 @@ block's first task (the root ``r``):
   at the far end); the victim keeps the prefix.
 
 The candidate table depends only on the committed allocation, so the proposer and every
-receiver that validates the proposal use the very same table and arithmetic. On a
-heterogeneous world the rows are priced by ``core.gaca.hetero`` instead (the block may go
-inside the route, a single task may be claimed).
+receiver that validates the proposal use the very same table and arithmetic; on a
+heterogeneous world ``core.gaca.hetero`` prices its rows.
 """
 
 from __future__ import annotations
