@@ -28,8 +28,8 @@ Point = tuple[float, float]
 DEFAULT_MAX_CELLS = 4096
 #: Sources searched per dijkstra call: bounds the (sources x free cells) block it returns.
 BATCH = 16
-#: Sources whose predecessor trees are kept for path queries.
-PATH_TREES = 16
+#: Goals whose predecessor trees are kept for path queries (~4 bytes per free cell each).
+PATH_TREES = 64
 SQRT2 = math.sqrt(2.0)
 
 
@@ -96,6 +96,7 @@ class GridCosts:
         self._slot: dict[int, int] = {}  # graph node -> row/column of the table
         self._table = np.empty((0, 0))  # cell units, grown by doubling; NaN = not known
         self._trees: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._regions: np.ndarray | None = None
         self.searches = 0
 
     def matrices(self, agents: np.ndarray, tasks: np.ndarray, *,
@@ -119,7 +120,12 @@ class GridCosts:
         """Polyline from ``a`` to ``b`` through free cell centres (``None`` if unreachable).
 
         The corners between ``a`` and ``b`` are cell centres where the direction changes;
-        between them the route's cell-centre length is exactly :meth:`distance`.
+        between them the route's cell-centre length is exactly :meth:`distance` (the
+        centres of the end cells are left out when the end reaches the next corner in a
+        clear straight line, so the two end pieces are at most that short). The path
+        is read off the goal's search tree, so paths to one goal from anywhere on an
+        earlier path to it are that path's rest (a robot re-planning on its way keeps its
+        corners), and the trees of task cells serve every robot driving to them.
         """
         start, goal = self.nodes(np.array([a, b], dtype=float), ["start", "goal"], "points")
         ends = [(float(a[0]), float(a[1])), (float(b[0]), float(b[1]))]
@@ -127,15 +133,64 @@ class GridCosts:
             return ends
         if not math.isfinite(self.distance(a, b)):
             return None
-        tree = self._tree(int(start))
-        chain = [int(goal)]
-        while chain[-1] != start:
+        tree = self._tree(int(goal))
+        chain = [int(start)]
+        while chain[-1] != goal:
             chain.append(int(tree[chain[-1]]))
-        cells = self._cells[chain[::-1]]
+        cells = self._cells[chain]
         turn = np.any(np.diff(cells, 2, axis=0) != 0, axis=1)
         keep = np.concatenate([[True], turn, [True]])
-        line = [ends[0], *(self.grid.centre(int(r), int(c)) for r, c in cells[keep]), ends[1]]
+        centres = [self.grid.centre(int(r), int(c)) for r, c in cells[keep]]
+        # an end off its cell's centre goes straight to the next corner when that leg is
+        # clear: a robot re-planning from where it stands must not turn back to the centre
+        if len(centres) > 1 and self.clear(ends[0], centres[1]):
+            centres = centres[1:]
+        if self.clear(centres[-2] if len(centres) > 1 else ends[0], ends[1]):
+            centres = centres[:-1]
+        line = [ends[0], *centres, ends[1]]
         return [p for k, p in enumerate(line) if k == 0 or p != line[k - 1]]
+
+    def clear(self, a: Point, b: Point) -> bool:
+        """Whether the segment a-b lies in free cells (sampled every 1/16 cell, ends
+        included): a leg a robot may drive straight."""
+        ends = np.array([a, b], dtype=float)
+        steps = int(math.ceil(math.dist(a, b) / self.grid.resolution * 16)) + 1
+        share = np.linspace(0.0, 1.0, steps + 1)[:, None]
+        points = ends[0] + share * (ends[1] - ends[0])
+        cols = np.floor((points[:, 0] - self.grid.origin[0]) / self.grid.resolution)
+        rows = np.floor((points[:, 1] - self.grid.origin[1]) / self.grid.resolution)
+        inside = (rows >= 0) & (rows < self.grid.height) & (cols >= 0) & (cols < self.grid.width)
+        if not inside.all():
+            return False
+        return bool(self.free[rows.astype(np.intp), cols.astype(np.intp)].all())
+
+    def through(self, points: Sequence[Point]) -> list[Point]:
+        """A route's points with every leg that is not :meth:`clear` replaced by its grid
+        :meth:`path`; the route stops before a leg that cannot be driven at all.
+
+        What a robot publishes as its ``nav_msgs/Path`` and what the simulated fleet
+        drives: a route already through free cells comes back unchanged, without a search.
+        """
+        if not points:
+            return []
+        out = [(float(points[0][0]), float(points[0][1]))]
+        for a, b in zip(points, points[1:]):
+            b = (float(b[0]), float(b[1]))
+            if self.clear(a, b):
+                out.append(b)
+                continue
+            leg = self.path(a, b)
+            if leg is None:
+                break
+            out += leg[1:]
+        return [p for k, p in enumerate(out) if k == 0 or p != out[k - 1]]
+
+    def regions(self) -> np.ndarray:
+        """The connected free region of each free cell (graph node order), numbered from 0:
+        points in different regions cannot reach each other."""
+        if self._regions is None:
+            self._regions = connected_components(self._graph, directed=False)[1]
+        return self._regions
 
     def free_points(self, count: int, seed: int) -> np.ndarray:
         """``count`` distinct-cell points, seeded, in the largest connected free region.
@@ -143,7 +198,7 @@ class GridCosts:
         One region, so every robot reaches every task; uniform over its cells, then over
         the inside of each cell (never on a cell edge, where floor could round either way).
         """
-        _, label = connected_components(self._graph, directed=False)
+        label = self.regions()
         region = np.flatnonzero(label == np.argmax(np.bincount(label))) if label.size else label
         if count > region.size:
             raise MapError(f"map '{self.grid.name}': {count} points asked for, but its largest "
