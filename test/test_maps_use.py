@@ -89,12 +89,7 @@ def test_to_dict_writes_the_matrix_or_the_map_and_both_load_back(tmp_path):
     assert copy.costs.tolist() == world.costs.tolist() and copy.map is None
 
 
-@pytest.mark.parametrize("algorithm", [
-    "cbba", "milp", "greedy",
-    # main's GACA prices unreachable tasks as any other (it bids inf and never converges);
-    # the heterogeneous-allocation branch makes it keep feasibility
-    pytest.param("gaca", marks=pytest.mark.xfail(strict=True, reason="GACA on main does not "
-                                                 "leave infeasible tasks out yet"))])
+@pytest.mark.parametrize("algorithm", ["cbba", "milp", "greedy", "gaca"])
 def test_an_unreachable_room_leaves_its_task_unassigned_with_the_reason(tmp_path, capsys,
                                                                         algorithm):
     draw(tmp_path, HALLS)
