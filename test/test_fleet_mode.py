@@ -113,10 +113,10 @@ def test_allocator_lists_must_fit_the_epoch():
 
 
 def test_tasks_cancels_statuses_and_events_round_trip():
-    text = wire.encode_tasks([Task("a", (1.0, 2.0)), Task("b", (3.5, -1.0))],
-                             priority={"a": 2.0})
-    assert [(t.id, t.position, t.release) for t in wire.decode_tasks(text, now=4.0)] == \
-        [("a", (1.0, 2.0), 4.0), ("b", (3.5, -1.0), 4.0)]
+    text = wire.encode_tasks([Task("a", (1.0, 2.0), priority=2.0), Task("b", (3.5, -1.0))])
+    assert [(t.id, t.position, t.release, t.priority)
+            for t in wire.decode_tasks(text, now=4.0)] == \
+        [("a", (1.0, 2.0), 4.0, 2.0), ("b", (3.5, -1.0), 4.0, 1.0)]
     assert wire.decode_cancel(wire.encode_cancel(["a"])) == ["a"]
     status = wire.TaskStatus("a", "assigned", 3, 2, 1.5, 3)
     assert wire.decode_status(wire.encode_status(status)) == status
@@ -146,10 +146,10 @@ def test_bad_tasks_are_refused(text, reason):
     assert err.value.reason == reason
 
 
-def test_priority_and_metadata_are_accepted_and_ignored():
+def test_metadata_is_accepted_and_ignored_priority_is_the_time_weight():
     text = json.dumps({"kind": "task", "v": 1, "tasks": [
         {"id": "a", "position": [1, 2], "priority": 9, "metadata": {"dock": "A3"}}]})
-    assert wire.decode_tasks(text, now=0.0) == [Task("a", (1.0, 2.0), 0.0)]
+    assert wire.decode_tasks(text, now=0.0) == [Task("a", (1.0, 2.0), 0.0, priority=9.0)]
 
 
 # -------------------------------------------------------------------- round gate

@@ -37,6 +37,10 @@ class Algorithm:
     variants: tuple[str, ...] = ()
     #: Place in listings (help, error messages), lowest first.
     listed: int = 100
+    #: The allocator honours heterogeneous worlds (capabilities, capacities, windows, the
+    #: objective); the online layer hands a heterogeneous epoch of an algorithm without it
+    #: to ``core.online.epoch.schedule_allocator`` instead.
+    hetero: bool = False
 
     @property
     def payload_schema(self) -> str:

@@ -227,20 +227,48 @@ def _entry(raw: Any, where: str, name: str, allowed: Sequence[str]) -> tuple[lis
     return _point(raw["position"], where, f"{name}.position"), raw
 
 
+def agent_fields(spec: dict[str, Any], where: str,
+                 name: str) -> tuple[float, frozenset[str], int | None]:
+    """An agent object's ``speed``, ``capabilities`` and ``capacity`` (defaults filled in),
+    refused naming ``name``'s field; the online scenarios check their robots with it."""
+    speed = _number(spec.get("speed", 1.0), where, f"{name}.speed", low=0, strict=True)
+    caps = _labels(spec.get("capabilities", []), where, f"{name}.capabilities")
+    cap = spec.get("capacity")
+    if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
+        raise WorldError(f"{where}: field '{name}.capacity' must be a positive integer "
+                         f"or null, got {cap!r}")
+    return speed, caps, cap  # type: ignore[return-value]
+
+
+def task_fields(spec: dict[str, Any], where: str,
+                name: str) -> tuple[frozenset[str], float, tuple[float, float], float]:
+    """A task object's ``requires``, ``duration``, ``window`` (``inf``: no deadline) and
+    ``priority`` (defaults filled in), refused naming ``name``'s field."""
+    requires = _labels(spec.get("requires", []), where, f"{name}.requires")
+    duration = _number(spec.get("duration", 0.0), where, f"{name}.duration", low=0)
+    span = spec.get("window", [0.0, None])
+    if not isinstance(span, (list, tuple)) or len(span) != 2:
+        raise WorldError(f"{where}: field '{name}.window' must be [start, end or null]")
+    start = _number(span[0], where, f"{name}.window[0]")
+    end = _number(span[1], where, f"{name}.window[1]", allow_none=True)
+    if end is not None and end < start:  # type: ignore[operator]
+        raise WorldError(f"{where}: field '{name}.window' ends ({end:g}) before it "
+                         f"starts ({start:g})")
+    priority = _number(spec.get("priority", 1.0), where, f"{name}.priority", low=0)
+    return (requires, duration, (start, math.inf if end is None else end),  # type: ignore
+            priority)  # type: ignore[return-value]
+
+
 def _agents(raw: list[Any], where: str) -> dict[str, Any]:
     points, speed, caps, capacity = [], [], [], []
     for i, item in enumerate(raw):
         name = f"agents[{i}]"
         point, spec = _entry(item, where, name, AGENT_FIELDS)
         points.append(point)
-        speed.append(_number(spec.get("speed", 1.0), where, f"{name}.speed", low=0,
-                             strict=True))
-        caps.append(_labels(spec.get("capabilities", []), where, f"{name}.capabilities"))
-        cap = spec.get("capacity")
-        if cap is not None and (isinstance(cap, bool) or not isinstance(cap, int) or cap < 1):
-            raise WorldError(f"{where}: field '{name}.capacity' must be a positive integer "
-                             f"or null, got {cap!r}")
-        capacity.append(cap)
+        fields = agent_fields(spec, where, name)
+        speed.append(fields[0])
+        caps.append(fields[1])
+        capacity.append(fields[2])
     return {"agents": points, "speed": np.array(speed, dtype=float),
             "capabilities": tuple(caps), "capacity": tuple(capacity)}
 
@@ -251,18 +279,11 @@ def _tasks(raw: list[Any], where: str) -> dict[str, Any]:
         name = f"tasks[{j}]"
         point, spec = _entry(item, where, name, TASK_FIELDS)
         points.append(point)
-        requires.append(_labels(spec.get("requires", []), where, f"{name}.requires"))
-        duration.append(_number(spec.get("duration", 0.0), where, f"{name}.duration", low=0))
-        span = spec.get("window", [0.0, None])
-        if not isinstance(span, (list, tuple)) or len(span) != 2:
-            raise WorldError(f"{where}: field '{name}.window' must be [start, end or null]")
-        start = _number(span[0], where, f"{name}.window[0]")
-        end = _number(span[1], where, f"{name}.window[1]", allow_none=True)
-        if end is not None and end < start:  # type: ignore[operator]
-            raise WorldError(f"{where}: field '{name}.window' ends ({end:g}) before it "
-                             f"starts ({start:g})")
-        window.append((start, math.inf if end is None else end))
-        priority.append(_number(spec.get("priority", 1.0), where, f"{name}.priority", low=0))
+        fields = task_fields(spec, where, name)
+        requires.append(fields[0])
+        duration.append(fields[1])
+        window.append(fields[2])
+        priority.append(fields[3])
     return {"tasks": points, "requires": tuple(requires),
             "duration": np.array(duration, dtype=float),
             "window": np.array(window, dtype=float).reshape(-1, 2),

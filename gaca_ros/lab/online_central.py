@@ -15,11 +15,10 @@ Outside ``gaca_ros.core`` because both solvers are (PuLP, PyVRP).
 from __future__ import annotations
 
 import weakref
-from typing import Any, Callable, Sequence
+from typing import Any, Callable
 
-import numpy as np
-
-from gaca_ros.core.interface import UNASSIGNED, AgentState, AllocatorFactory, readonly
+from gaca_ros.core.interface import AllocatorFactory
+from gaca_ros.core.online.epoch import SolvedAllocator
 from gaca_ros.core.world import World
 
 #: Search iterations of PyVRP per epoch: a count, so a run is the same on a busy machine
@@ -55,41 +54,14 @@ _SOLVED: weakref.WeakKeyDictionary[World, dict[str, list[list[int]]]] = \
     weakref.WeakKeyDictionary()
 
 
-class CentralAllocator:
-    """One robot's view of a central solution, behind the ``Allocator`` interface: it has
-    converged from its first step and broadcasts the owners it read (no bids, no clock)."""
+class CentralAllocator(SolvedAllocator):
+    """One robot's view of a central solution (solved once per world and solver)."""
 
     def __init__(self, world: World, agent_id: int, name: str, solve: Solve) -> None:
         solved = _SOLVED.setdefault(world, {})
         if name not in solved:
             solved[name] = solve(world)
-        self.agent_id = agent_id
-        self._routes = solved[name]
-        self._owners = np.full(world.n_tasks, UNASSIGNED, dtype=np.int64)
-        for robot, route in enumerate(self._routes):
-            self._owners[route] = robot
-        self._n_agents = world.n_agents
-
-    def local_step(self) -> None:
-        """Nothing to decide: the solution is complete."""
-
-    def outgoing_state(self) -> AgentState:
-        return AgentState(algorithm="central", sender=self.agent_id, step=1,
-                          z=readonly(self._owners, np.int64),
-                          y=readonly(np.zeros(self._owners.size), np.float64),
-                          s=readonly(np.zeros(self._n_agents), np.float64), done=True)
-
-    def incoming_states(self, states: Sequence[AgentState]) -> None:
-        """Nothing to agree on: every robot read the same solution."""
-
-    def converged(self) -> bool:
-        return True
-
-    def route(self) -> list[int]:
-        return list(self._routes[self.agent_id])
-
-    def believed_owners(self) -> np.ndarray:
-        return self._owners.copy()
+        super().__init__(world, agent_id, solved[name], "central")
 
 
 def central_factory(name: str, time_limit: float, solver: str = "cbc") -> AllocatorFactory:

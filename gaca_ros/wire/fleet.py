@@ -19,7 +19,8 @@ import numpy as np
 from gaca_ros.wire.codec import DEFAULT_MAX_BYTES, CodecError, default_codec
 from gaca_ros.core.interface import AgentState
 from gaca_ros.core.online.robot import EpochSpec, Knowledge, RobotState, StartReport
-from gaca_ros.core.online.scenario import Task
+from gaca_ros.core.online.scenario import Profile, Task
+from gaca_ros.core.world import WorldError, agent_fields, task_fields
 
 #: Task statuses of ``task_status.v1``, in the order a task normally passes them.
 STATUSES = ("pending", "assigned", "active", "done", "cancelled")
@@ -35,31 +36,44 @@ class TaskStatus:
     epoch: int | None
     time: float
     by: int
+    expected_finish: float | None = None  # assigned, active: when ``robot`` expects it done
+    finish: float | None = None  # done: when it was
 
 
 # ------------------------------------------------------------------ tasks, cancels
 
-def encode_tasks(tasks: Sequence[Task], *, priority: Mapping[str, float] | None = None) -> str:
-    """Tasks released together, as one ``task.v1`` message (so robots learn them at once)."""
-    items = []
-    for task in tasks:
-        item: dict[str, Any] = {"id": task.id, "position": [float(v) for v in task.position]}
-        if priority and task.id in priority:
-            item["priority"] = float(priority[task.id])
-        items.append(item)
-    return default_codec().encode_kind("task", {"tasks": items})
+def _task_item(task: Task) -> dict[str, Any]:
+    """A task's id, position and non-default fields, as ``task.v1`` and the knowledge of
+    ``fleet_state.v1`` carry them."""
+    return {"id": task.id, "position": [float(v) for v in task.position], **task.fields()}
+
+
+def _task_of(item: Mapping[str, Any], release: float) -> Task:
+    """The :class:`Task` of a schema-checked item; the rules the schema cannot say (a
+    window ending before it starts, an open start) are refused naming the field."""
+    try:
+        requires, duration, window, priority = task_fields(dict(item), "task", item["id"])
+    except WorldError as exc:
+        raise CodecError("schema", str(exc)) from None
+    return Task(item["id"], _point(item["position"]), release, requires, duration, window,
+                priority)
+
+
+def encode_tasks(tasks: Sequence[Task]) -> str:
+    """Tasks released together, as one ``task.v1`` message (so robots learn them at once),
+    each with its heterogeneous fields (``window`` in the fleet's ROS time)."""
+    return default_codec().encode_kind("task", {"tasks": [_task_item(t) for t in tasks]})
 
 
 def decode_tasks(text: str | bytes, *, now: float,
                  max_bytes: int = DEFAULT_MAX_BYTES) -> list[Task]:
     """The tasks of a ``task.v1`` message, released at ``now`` (the receiver's time: when it
-    learnt them); ``priority`` and ``metadata`` are accepted and ignored."""
+    learnt them); ``metadata`` is accepted and ignored."""
     data = default_codec().decode_kind("task", text, max_bytes=max_bytes)
     ids = [item["id"] for item in data["tasks"]]
     if len(set(ids)) != len(ids):
         raise CodecError("schema", "tasks: repeat an id")
-    return [Task(item["id"], (float(item["position"][0]), float(item["position"][1])),
-                 float(now)) for item in data["tasks"]]
+    return [_task_of(item, float(now)) for item in data["tasks"]]
 
 
 def encode_cancel(ids: Sequence[str]) -> str:
@@ -73,14 +87,20 @@ def decode_cancel(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> l
 # ------------------------------------------------------------------------ status
 
 def encode_status(status: TaskStatus) -> str:
-    return default_codec().encode_kind("task_status", {
+    data: dict[str, Any] = {
         "id": status.id, "status": status.status, "robot": status.robot,
-        "epoch": status.epoch, "time": float(status.time), "by": int(status.by)})
+        "epoch": status.epoch, "time": float(status.time), "by": int(status.by)}
+    for name in ("expected_finish", "finish"):
+        value = getattr(status, name)
+        if value is not None:
+            data[name] = float(value)
+    return default_codec().encode_kind("task_status", data)
 
 
 def decode_status(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> TaskStatus:
     d = default_codec().decode_kind("task_status", text, max_bytes=max_bytes)
-    return TaskStatus(d["id"], d["status"], d["robot"], d["epoch"], float(d["time"]), d["by"])
+    return TaskStatus(d["id"], d["status"], d["robot"], d["epoch"], float(d["time"]), d["by"],
+                      d.get("expected_finish"), d.get("finish"))
 
 
 # ------------------------------------------------------------------------ events
@@ -110,22 +130,38 @@ def encode_state(state: RobotState) -> str:
         "sender": int(state.sender), "time": float(state.time),
         "position": list(_point(state.position)), "route": list(state.route),
         "knowledge": {"version": int(k.version),
-                      "tasks": [{"id": t.id, "position": list(_point(t.position)),
-                                 "release": float(t.release)} for t in k.tasks.values()],
+                      "tasks": [{**_task_item(t), "release": float(t.release)}
+                                for t in k.tasks.values()],
                       "done": {tid: int(r) for tid, r in k.done.items()},
                       "cancelled": sorted(k.cancelled)},
         "epoch": None if spec is None else {
             "number": spec.number, "proposer": spec.proposer, "tasks": list(spec.tasks),
             "roster": list(spec.roster)},
         "effective": None if state.effective is None else list(state.effective),
-        "reports": [{"robot": r.robot, "start": list(_point(r.start)), "kept": list(r.kept),
-                     "done": list(r.done)} for r in state.reports.values()],
+        "reports": [_report_item(r) for r in state.reports.values()],
         "alloc": None if alloc is None else {
             "algorithm": alloc.algorithm, "sender": int(alloc.sender), "step": int(alloc.step),
             "z": alloc.z, "y": alloc.y, "s": alloc.s, "o": alloc.o, "done": bool(alloc.done),
             "payload": alloc.payload}}
     codec = default_codec()
     return codec.encode_kind("fleet_state", data, _state_ctx(data))
+
+
+def _report_item(report: StartReport) -> dict[str, Any]:
+    item: dict[str, Any] = {"robot": report.robot, "start": list(_point(report.start)),
+                            "kept": list(report.kept), "done": list(report.done)}
+    if report.ready:
+        item["ready"] = float(report.ready)
+    return {**item, **report.profile.fields()}
+
+
+def _report_of(item: Mapping[str, Any]) -> StartReport:
+    try:
+        profile = Profile(*agent_fields(dict(item), "report", f"robot {item['robot']}"))
+    except WorldError as exc:
+        raise CodecError("schema", str(exc)) from None
+    return StartReport(item["robot"], _point(item["start"]), tuple(item["kept"]),
+                       tuple(item["done"]), float(item.get("ready", 0.0)), profile)
 
 
 def _state_ctx(data: Mapping[str, Any]) -> Any:
@@ -153,14 +189,13 @@ def decode_state(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> Ro
     for item in k["tasks"]:
         if item["id"] in tasks:
             raise CodecError("schema", f"knowledge.tasks: repeat id {item['id']!r}")
-        tasks[item["id"]] = Task(item["id"], _point(item["position"]), float(item["release"]))
+        tasks[item["id"]] = _task_of(item, float(item["release"]))
     knowledge = Knowledge(k["version"], MappingProxyType(tasks),
                           MappingProxyType(dict(k["done"])), frozenset(k["cancelled"]))
     e = d["epoch"]
     spec = None if e is None else EpochSpec(
         e["number"], e["proposer"], tuple(e["tasks"]), tuple(int(r) for r in e["roster"]))
-    reports = {r["robot"]: StartReport(r["robot"], _point(r["start"]), tuple(r["kept"]),
-                                       tuple(r["done"])) for r in d["reports"]}
+    reports = {r["robot"]: _report_of(r) for r in d["reports"]}
     a = d["alloc"]
     alloc = None if a is None else AgentState(
         algorithm=a["algorithm"], sender=a["sender"], step=a["step"], z=a["z"], y=a["y"],

@@ -6,15 +6,20 @@ as a Poisson stream over ``horizon`` (the arrival times of a Poisson process con
 its count are sorted uniform draws, so the count is exact). Optional kills (a robot present
 at that time) and joins (a new robot at a uniform pose) at uniform times in the middle of
 the horizon. Each scenario draws from its own seed ``(seed, n_robots, index)``, so the 17th
-scenario of a 50-scenario set is the same in a 20-scenario set.
+scenario of a 50-scenario set is the same in a 20-scenario set. :func:`hetero_scenario`
+adds a heterogeneous fleet's fields to one, from a stream of their own.
 """
 
 from __future__ import annotations
 
+import math
+from dataclasses import replace
+
 import numpy as np
 
 from gaca_ros.core.generate import SIDE_RANGE
-from gaca_ros.core.online.scenario import Join, Kill, Scenario, Task
+from gaca_ros.core.online.scenario import Join, Kill, Profile, Scenario, Task
+from gaca_ros.core.world import OBJECTIVES
 
 #: Default length of the release stream (simulated seconds at speed 1, about one side).
 DEFAULT_HORIZON = 40.0
@@ -69,3 +74,58 @@ def random_scenario(
     if name is None:
         name = f"online-a{n_robots}-s{seed}-{index:04d}"
     return Scenario(name, speed, robots, tasks, kill_events, join_events, round(side, 6))
+
+
+#: Stream key of the heterogeneous fields (the positions and releases are the paper's).
+_HETERO_KEY = 19
+#: Capabilities of generated fleets: (name, share of robots holding it, share of tasks
+#: requiring it).
+CAPABILITIES = (("lift", 0.5, 0.2), ("cold", 0.3, 0.1))
+
+
+def hetero_scenario(n_robots: int, *, seed: int = 0, index: int = 0,
+                    objective: str | None = None, **options: object) -> Scenario:
+    """:func:`random_scenario` (``options`` as there) with a heterogeneous fleet's fields.
+
+    Robots (joining ones too): speed uniform in 0.5-1.5; ``lift`` with probability 0.5 and
+    ``cold`` 0.3, each held by at least one initial robot; capacity (tasks held at once)
+    unlimited with probability 0.5, else uniform in 2-4. Tasks: ``lift`` required with
+    probability 0.2, ``cold`` 0.1; duration uniform in 0-5 s; with probability 0.3 a window
+    opening uniform in 0-30 s after the release and lasting uniform 60-120 s; priority
+    uniform in 1-3. ``objective`` defaults to distance, time, makespan by ``index`` mod 3.
+    Named ``hetero-<objective>-a<N>-s<seed>-<index>``.
+    """
+    if objective is None:
+        objective = OBJECTIVES[index % len(OBJECTIVES)]
+    if objective not in OBJECTIVES:
+        raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}")
+    base = random_scenario(n_robots, seed=seed, index=index, **options)  # type: ignore[arg-type]
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(
+        [seed, _HETERO_KEY, n_robots, index])))
+    ids = [r for r, _ in base.robots] + [j.robot for j in base.joins]
+    holds = {name: rng.random(len(ids)) < share for name, share, _ in CAPABILITIES}
+    for flags in holds.values():
+        if not flags[:n_robots].any():
+            flags[rng.integers(n_robots)] = True
+    speed = rng.uniform(0.5, 1.5, len(ids))
+    capacity = [None if rng.random() < 0.5 else int(rng.integers(2, 5)) for _ in ids]
+    profiles = {rid: Profile(round(float(speed[k]), 3),
+                             frozenset(c for c, _, _ in CAPABILITIES if holds[c][k]),
+                             capacity[k]) for k, rid in enumerate(ids)}
+    n_t = len(base.tasks)
+    needs = {name: rng.random(n_t) < share for name, _, share in CAPABILITIES}
+    duration = rng.uniform(0.0, 5.0, n_t)
+    windowed = rng.random(n_t) < 0.3
+    opens = rng.uniform(0.0, 30.0, n_t)
+    lasts = rng.uniform(60.0, 120.0, n_t)
+    priority = rng.integers(1, 4, n_t)
+    tasks = tuple(replace(
+        task, requires=frozenset(c for c, _, _ in CAPABILITIES if needs[c][j]),
+        duration=round(float(duration[j]), 3), priority=float(priority[j]),
+        window=((round(task.release + float(opens[j]), 6),
+                 round(task.release + float(opens[j] + lasts[j]), 6))
+                if windowed[j] else (0.0, math.inf)))
+        for j, task in enumerate(base.tasks))
+    name = f"hetero-{objective}-a{n_robots}-s{seed}-{index:04d}"
+    return replace(base, name=name, tasks=tasks, objective=objective,
+                   profiles={r: p for r, p in profiles.items() if p != Profile(base.speed)})

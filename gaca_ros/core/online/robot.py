@@ -23,19 +23,16 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from gaca_ros.core.algorithms import make_allocator
-from gaca_ros.core.interface import AgentState, Allocator, AllocatorFactory
-from gaca_ros.core.online.scenario import Point, Task
+from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, AllocatorFactory
+from gaca_ros.core.online.epoch import epoch_allocator, epoch_world, left_out
+from gaca_ros.core.online.scenario import Point, Profile, Task
 from gaca_ros.core.refine import refine_route
-from gaca_ros.core.world import World, make_world
+from gaca_ros.core.world import OBJECTIVES, World
 
 #: Every event an online robot emits (``drain_events``); ``fleet_event.v1`` lists the same.
-EVENT_KINDS = ("done", "started", "assigned", "epoch", "robot_lost", "silent")
+EVENT_KINDS = ("done", "started", "assigned", "epoch", "robot_lost", "silent", "unassignable")
 #: (number, proposer): the order in which epochs supersede each other.
 EpochKey = tuple[int, int]
-#: Builds an epoch's world from (epoch key, starts, task positions); lets an in-process fleet
-#: share one world (and its distance tables and memos) between robots, as ``simulate`` does.
-WorldFactory = Callable[[EpochKey, Sequence[Point], Sequence[Point]], World]
 
 
 @dataclass(frozen=True)
@@ -51,6 +48,7 @@ class OnlineSettings:
     ``refine``: each robot reorders its own allocated tasks (2-opt, or-opt from its epoch
     start, ``core.refine``) when an epoch takes effect; ownership does not change, so the
     fleet needs no further agreement.
+    ``objective``: what epochs minimise (``core.world.OBJECTIVES``); the whole fleet's.
     """
 
     round_time: float = 0.05
@@ -60,6 +58,7 @@ class OnlineSettings:
     tolerance: float = 1e-6
     reallocate: bool = True
     refine: bool = True
+    objective: str = "distance"
 
     def __post_init__(self) -> None:
         for name in ("round_time", "dropout", "heartbeat"):
@@ -72,6 +71,9 @@ class OnlineSettings:
             raise ValueError("discovery_rounds must not be negative")
         if not self.tolerance >= 0:
             raise ValueError("tolerance must not be negative")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective must be one of {', '.join(OBJECTIVES)}, "
+                             f"got {self.objective!r}")
 
 
 @dataclass(frozen=True)
@@ -90,12 +92,21 @@ class EpochSpec:
 
 @dataclass(frozen=True)
 class StartReport:
-    """A roster member's epoch start: where its new route begins and what it keeps."""
+    """A roster member's epoch start: where its new route begins and what it keeps, when
+    it is free there (``ready``, its clock) and what it can do (``profile``)."""
 
     robot: int
     start: Point
     kept: tuple[str, ...]
     done: tuple[str, ...]  # epoch tasks the reporter knew done or cancelled
+    ready: float = 0.0
+    profile: Profile = Profile()
+
+
+#: Builds an epoch's world from (epoch key, start reports, free tasks, objective); lets an
+#: in-process fleet share one world (its distance tables and memos) between robots, as
+#: ``simulate`` does.
+WorldFactory = Callable[[EpochKey, Sequence[StartReport], Sequence[Task], str], World]
 
 
 @dataclass(frozen=True, eq=False)
@@ -128,20 +139,17 @@ class RobotState:
     alloc: AgentState | None = None
 
 
-def default_world_factory(key: EpochKey, starts: Sequence[Point],
-                          positions: Sequence[Point]) -> World:
-    return make_world(starts, positions, name=f"epoch-{key[0]}")
-
-
 class OnlineRobot:
     """One robot's online allocation state machine (see the module docstring)."""
 
     def __init__(self, robot_id: int, position: Point, *, algorithm: str = "gaca",
                  options: Mapping[str, Any] | None = None,
                  settings: OnlineSettings | None = None,
-                 world_factory: WorldFactory = default_world_factory,
-                 allocator_factory: AllocatorFactory | None = None) -> None:
+                 world_factory: WorldFactory = epoch_world,
+                 allocator_factory: AllocatorFactory | None = None,
+                 profile: Profile = Profile()) -> None:
         self.robot_id = robot_id
+        self.profile = profile
         self.position: Point = (float(position[0]), float(position[1]))
         self.algorithm = algorithm
         self.options = dict(options or {})
@@ -177,6 +185,11 @@ class OnlineRobot:
         self._last_tick = -math.inf
         self._last_sent = -math.inf
         self._rejoin = False  # silent past the dropout: propose an epoch with itself back in
+        self._arrival: tuple[str, float] | None = None  # (head, when the robot got there)
+        self._unassignable: dict[str, str] = {}  # this epoch's tasks nobody can do: why
+        self._reported: dict[str, str] = {}  # unassignable reasons already emitted
+        self._leftover: frozenset[str] = frozenset()  # left out by the last epoch
+        self._freed = False  # a task done since the last epoch (room for the leftover)
         self._events: list[dict[str, Any]] = []
 
     # ---------------------------------------------------------------- inputs
@@ -194,15 +207,23 @@ class OnlineRobot:
             self._prune_route(now)
 
     def pose(self, position: Point, now: float) -> None:
-        """Where the robot is; reaching the head of the route (within tolerance) does it."""
+        """Where the robot is; at the head of the route (within tolerance) it works on it
+        (after its window opens, for its duration) and it is done at the finish."""
         self._wake(now)
         self.position = (float(position[0]), float(position[1]))
         while self._route:
             head = self._route[0]
             goal = self._tasks[head].position
             if math.dist(goal, self.position) > self.settings.tolerance:
+                self._arrival = None
                 return
+            if self._arrival is None or self._arrival[0] != head:
+                self._arrival = (head, now)
+            if self._tasks[head].finish(self._arrival[1]) > now:
+                return  # working (or waiting for the window)
+            self._arrival = None
             self._done[head] = self.robot_id
+            self._freed = True
             self._changed()
             self._emit("done", now, task=head, robot=self.robot_id,
                        position=list(self.position))
@@ -285,6 +306,31 @@ class OnlineRobot:
     def goal(self) -> Point | None:
         """The position of the task in progress, or None when idle."""
         return self._tasks[self._route[0]].position if self._route else None
+
+    def work_finish(self) -> float | None:
+        """When the task at hand is finished, once the robot is at it (else None)."""
+        if self._arrival is None or not self._route or self._arrival[0] != self._route[0]:
+            return None
+        return self._tasks[self._route[0]].finish(self._arrival[1])
+
+    def expected_finishes(self, now: float) -> dict[str, float]:
+        """When each task of the route should be finished, driving on from the pose now
+        at this robot's speed (what ``/fleet/task_status`` announces)."""
+        out: dict[str, float] = {}
+        clock, here = now, self.position
+        for k, task_id in enumerate(self._route):
+            task = self._tasks[task_id]
+            finish = self.work_finish() if k == 0 else None
+            if finish is None:
+                finish = task.finish(clock + math.dist(here, task.position) / self.profile.speed)
+            out[task_id] = clock = finish
+            here = task.position
+        return out
+
+    def unassignable(self) -> dict[str, str]:
+        """Tasks of the current epoch no roster member can do, with the reason (none while
+        an epoch is being agreed or allocated)."""
+        return dict(self._unassignable) if self.phase == "idle" else {}
 
     def task(self, task_id: str) -> Task:
         return self._tasks[task_id]
@@ -379,6 +425,7 @@ class OnlineRobot:
         fresh_done = knowledge.done.keys() - self._done.keys()
         self._tasks.update((key, knowledge.tasks[key]) for key in fresh_tasks)
         self._done.update((key, knowledge.done[key]) for key in fresh_done)
+        self._freed = self._freed or bool(fresh_done)
         grew = bool(fresh_tasks or fresh_done)
         if not knowledge.cancelled <= self._cancelled:
             self._cancelled |= knowledge.cancelled
@@ -408,6 +455,8 @@ class OnlineRobot:
             return False
         if self.spec is None or self._rejoin:
             return True
+        if self._freed and not self._leftover.isdisjoint(open_tasks):
+            return True  # a robot may have room now for what the last epoch left out
         return alive != set(self.spec.roster) or not open_tasks <= set(self.spec.tasks)
 
     def _propose(self, alive: set[int], now: float) -> None:
@@ -425,6 +474,7 @@ class OnlineRobot:
         self._epoch_since = now
         self._iterations = 0
         self._cpu = 0.0
+        self._freed = False
         if self.phase == "idle":  # a superseded epoch in progress had truncated the route
             self._held = set(self._route)
         if self.robot_id not in spec.roster:
@@ -436,8 +486,10 @@ class OnlineRobot:
         kept = self._route[:1] if self.settings.reallocate else list(self._route)
         self._set_route(kept, now)
         start = self._tasks[kept[-1]].position if kept else self.position
+        ready = self.expected_finishes(now)[kept[-1]] if kept else now
         gone = tuple(t for t in spec.tasks if t in self._done or t in self._cancelled)
-        self._reports[self.robot_id] = StartReport(self.robot_id, start, tuple(kept), gone)
+        self._reports[self.robot_id] = StartReport(self.robot_id, start, tuple(kept), gone,
+                                                   ready, self.profile)
 
     def _start_allocation(self, now: float) -> None:
         assert self.spec is not None
@@ -448,15 +500,32 @@ class OnlineRobot:
             self._take_effect([], now)
             return
         started = time.process_time()
-        world = self._world_factory(self.spec.key, [rep.start for rep in reports],
-                                    [self._tasks[t].position for t in self._epoch_ids])
+        world = self._world_factory(self.spec.key, reports,
+                                    [self._tasks[t] for t in self._epoch_ids],
+                                    self.settings.objective)
         self._allocator_world = world
         index = self.spec.roster.index(self.robot_id)
-        self._allocator = (make_allocator(self.algorithm, world, index, **self.options)
-                           if self._allocator_factory is None
-                           else self._allocator_factory(world, index, **self.options))
+        self._allocator = epoch_allocator(self.algorithm, world, index, self.options,
+                                          self._allocator_factory)
+        if not world.homogeneous:
+            self._left_out(world, now)
         self._cpu += time.process_time() - started
         self.phase = "alloc"
+
+    def _left_out(self, world: World, now: float) -> None:
+        """Note the epoch's tasks no roster member can do; the roster's first member
+        reports each (again only when its reason changes)."""
+        self._unassignable = {self._epoch_ids[j]: reason
+                              for j, reason in left_out(world).items()}
+        assert self.spec is not None
+        if self.robot_id != self.spec.roster[0]:
+            return
+        self._reported = {t: r for t, r in self._reported.items() if t in self._unassignable}
+        for task, reason in self._unassignable.items():
+            if self._reported.get(task) != reason:
+                self._reported[task] = reason
+                self._emit("unassignable", now, task=task, reason=reason,
+                           epoch=self.spec.number)
 
     def _allocate_round(self, ours: Sequence[RobotState], now: float) -> None:
         assert self.spec is not None and self._allocator is not None
@@ -479,6 +548,15 @@ class OnlineRobot:
 
     def _take_effect(self, allocated: list[str], now: float) -> None:
         assert self.spec is not None
+        world = self._allocator_world
+        self._leftover = frozenset()
+        if world is not None and not world.homogeneous and self._allocator is not None:
+            owners = self._allocator.believed_owners()
+            self._leftover = frozenset(
+                t for t, owner in zip(self._epoch_ids, owners.tolist())
+                if owner == UNASSIGNED and t not in self._unassignable)
+        if world is None or world.homogeneous:
+            self._unassignable = {}
         kept = list(self._reports[self.robot_id].kept)
         self._set_route([t for t in kept + allocated
                          if t not in self._done and t not in self._cancelled], now)

@@ -2,14 +2,18 @@
 
 A scenario file is one JSON object::
 
-    {"name": "s1", "speed": 1.0,
-     "robots": [{"id": 0, "start": [x, y]}, ...],
-     "tasks":  [{"id": "t0", "position": [x, y], "release": 0.0}, ...],
+    {"name": "s1", "speed": 1.0, "objective": "distance",
+     "robots": [{"id": 0, "start": [x, y]}, {"id": 1, "start": [x, y], "speed": 2.0,
+                 "capabilities": ["lift"], "capacity": 3}, ...],
+     "tasks":  [{"id": "t0", "position": [x, y], "release": 0.0}, {"id": "t1", ...,
+                 "requires": ["lift"], "duration": 4.0, "window": [5, 60], "priority": 2}],
      "events": [{"time": 40.0, "kill": 3},
-                {"time": 60.0, "join": {"id": 6, "start": [x, y]}}]}
+                {"time": 60.0, "join": {"id": 6, "start": [x, y], "speed": 1.5}}]}
 
-``name``, ``speed`` (default 1) and ``events`` are optional, unknown keys are ignored. A static
-world file (``agents``/``tasks``, see ``core.world``) is accepted too: robot ``i`` starts at
+Only ``robots`` and ``tasks`` are required, unknown keys are ignored; the heterogeneous
+fields have the world contract's defaults (docs/heterogeneous.md; a robot's speed defaults
+to the scenario's ``speed``, windows are absolute scenario times). A static world file
+(``agents``/``tasks``, see ``core.world``) is accepted too: robot ``i`` starts at
 ``agents[i]``, task ``t<j>`` is ``tasks[j]`` released at 0, no events. Validation is strict and
 every refusal names the scenario and the field, because the simulator, the ROS fleet mode and
 the feeder all trust a :class:`Scenario` once it exists.
@@ -21,9 +25,10 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
-from gaca_ros.core.world import WorldError, world_from_dict
+from gaca_ros.core.world import (OBJECTIVES, WorldError, agent_fields, task_fields,
+                                 world_from_dict)
 
 Point = tuple[float, float]
 
@@ -34,11 +39,64 @@ class ScenarioError(WorldError):
 
 @dataclass(frozen=True)
 class Task:
-    """A task: a stable id (unique in its scenario), a position and the time it is known."""
+    """A task: a stable id (unique in its scenario), a position, the time it is known and
+    the heterogeneous fields (``window`` in absolute time, ``inf``: no deadline)."""
 
     id: str
     position: Point
     release: float = 0.0
+    requires: frozenset[str] = frozenset()
+    duration: float = 0.0
+    window: tuple[float, float] = (0.0, math.inf)
+    priority: float = 1.0
+
+    @property
+    def plain(self) -> bool:
+        """The paper's task: instantaneous, no window, needs nothing, weight 1."""
+        return (not self.requires and self.duration == 0.0 and self.priority == 1.0
+                and self.window == (0.0, math.inf))
+
+    def finish(self, arrival: float) -> float:
+        """When a robot arriving at ``arrival`` finishes it: after the window opens and
+        ``duration`` of work."""
+        return max(arrival, self.window[0]) + self.duration
+
+    def fields(self) -> dict[str, Any]:
+        """The non-default heterogeneous fields as JSON (``task.v1``, scenarios, worlds)."""
+        out: dict[str, Any] = {}
+        if self.requires:
+            out["requires"] = sorted(self.requires)
+        if self.duration:
+            out["duration"] = self.duration
+        if self.window != (0.0, math.inf):
+            out["window"] = [self.window[0],
+                             None if math.isinf(self.window[1]) else self.window[1]]
+        if self.priority != 1.0:
+            out["priority"] = self.priority
+        return out
+
+
+@dataclass(frozen=True)
+class Profile:
+    """What a robot can do: its speed, capabilities and capacity (``None``: unlimited)."""
+
+    speed: float = 1.0
+    capabilities: frozenset[str] = frozenset()
+    capacity: int | None = None
+
+    def can(self, task: Task) -> bool:
+        return task.requires <= self.capabilities
+
+    def fields(self, speed: float = 1.0) -> dict[str, Any]:
+        """The fields that differ from a robot of ``speed`` with nothing else, as JSON."""
+        out: dict[str, Any] = {}
+        if self.speed != speed:
+            out["speed"] = self.speed
+        if self.capabilities:
+            out["capabilities"] = sorted(self.capabilities)
+        if self.capacity is not None:
+            out["capacity"] = self.capacity
+        return out
 
 
 @dataclass(frozen=True)
@@ -60,7 +118,10 @@ class Join:
 
 @dataclass(frozen=True)
 class Scenario:
-    """One online problem; build through :func:`scenario_from_dict` so invariants hold."""
+    """One online problem; build through :func:`scenario_from_dict` so invariants hold.
+
+    ``profiles`` holds the robots (initial and joining) whose profile is not the default
+    one, a robot of the scenario's ``speed`` (:meth:`profile` reads it)."""
 
     name: str
     speed: float
@@ -70,23 +131,41 @@ class Scenario:
     joins: tuple[Join, ...] = ()
     side: float | None = None
     _extra: dict[str, Any] = field(default_factory=dict, repr=False)
+    objective: str = "distance"
+    profiles: Mapping[int, Profile] = field(default_factory=dict)
 
     @property
     def task_by_id(self) -> dict[str, Task]:
         return {t.id: t for t in self.tasks}
 
+    def profile(self, robot: int) -> Profile:
+        """Robot ``robot``'s speed, capabilities and capacity."""
+        return self.profiles.get(robot) or Profile(self.speed)
+
+    @property
+    def homogeneous(self) -> bool:
+        """The paper's online problem (distance, identical robots, plain tasks): the
+        simulator and the robots then run exactly their homogeneous code."""
+        return (self.objective == "distance" and all(t.plain for t in self.tasks)
+                and all(p == Profile(self.speed) for p in self.profiles.values()))
+
     def to_dict(self) -> dict[str, Any]:
         """The JSON form; round-trips through :func:`scenario_from_dict`."""
         events: list[dict[str, Any]] = [{"time": k.time, "kill": k.robot} for k in self.kills]
-        events += [{"time": j.time, "join": {"id": j.robot, "start": list(j.start)}}
+        events += [{"time": j.time, "join": {"id": j.robot, "start": list(j.start),
+                                             **self.profile(j.robot).fields(self.speed)}}
                    for j in self.joins]
         events.sort(key=lambda e: e["time"])
         out: dict[str, Any] = dict(self._extra)
         out.update({"name": self.name, "speed": self.speed,
-                    "robots": [{"id": i, "start": list(p)} for i, p in self.robots],
-                    "tasks": [{"id": t.id, "position": list(t.position), "release": t.release}
-                              for t in self.tasks],
+                    "robots": [{"id": i, "start": list(p),
+                                **self.profile(i).fields(self.speed)}
+                               for i, p in self.robots],
+                    "tasks": [{"id": t.id, "position": list(t.position), "release": t.release,
+                               **t.fields()} for t in self.tasks],
                     "events": events})
+        if self.objective != "distance":
+            out["objective"] = self.objective
         if self.side is not None:
             out["side"] = self.side
         return out
@@ -133,15 +212,48 @@ def _list(data: dict[str, Any], where: str, name: str, *, required: bool) -> lis
     return data[name]
 
 
+def _profile(raw: dict[str, Any], where: str, name: str, speed: float) -> Profile:
+    try:
+        fields = agent_fields({"speed": speed, **raw}, where, name)
+    except WorldError as exc:
+        raise ScenarioError(str(exc)) from None
+    return Profile(*fields)
+
+
+def _task(raw: dict[str, Any], where: str, name: str) -> Task:
+    tid = raw.get("id")
+    if not isinstance(tid, str) or not tid:
+        raise ScenarioError(f"{where}: field '{name}.id' must be a non-empty string")
+    try:
+        requires, duration, window, priority = task_fields(raw, where, name)
+    except WorldError as exc:
+        raise ScenarioError(str(exc)) from None
+    return Task(tid, _point(raw.get("position"), where, f"{name}.position"),
+                _number(raw.get("release", 0.0), where, f"{name}.release", minimum=0.0),
+                requires, duration, window, priority)
+
+
 def _from_world(data: dict[str, Any]) -> Scenario:
     try:
         world = world_from_dict(data)
     except WorldError as exc:
         raise ScenarioError(str(exc)) from None
+    if world.agents.shape[1] != 2:
+        raise ScenarioError(f"world '{world.name}': online scenarios are planar (2-D)")
     robots = tuple((i, (float(x), float(y))) for i, (x, y) in enumerate(world.agents.tolist()))
-    tasks = tuple(Task(f"t{j}", (float(x), float(y)), 0.0)
+    tasks = tuple(Task(f"t{j}", (float(x), float(y)), 0.0, world.requires[j],
+                       float(world.duration[j]), (float(world.window[j, 0]),
+                                                  float(world.window[j, 1])),
+                       float(world.priority[j]))
                   for j, (x, y) in enumerate(world.tasks.tolist()))
-    return Scenario(world.name, 1.0, robots, tasks, side=world.side)
+    profiles = {i: Profile(float(world.speed[i]), world.capabilities[i], world.capacity[i])
+                for i in range(world.n_agents)}
+    return Scenario(world.name, 1.0, robots, tasks, side=world.side,
+                    objective=world.objective, profiles=_non_default(profiles, 1.0))
+
+
+def _non_default(profiles: Mapping[int, Profile], speed: float) -> dict[int, Profile]:
+    return {r: p for r, p in profiles.items() if p != Profile(speed)}
 
 
 def scenario_from_dict(data: Any, *, max_robots: int = 1000,
@@ -167,7 +279,12 @@ def scenario_from_dict(data: Any, *, max_robots: int = 1000,
         raise ScenarioError(f"{where}: field 'robots' has {len(raw_robots)} > {max_robots}")
     if len(raw_tasks) > max_tasks:
         raise ScenarioError(f"{where}: field 'tasks' has {len(raw_tasks)} > {max_tasks}")
+    objective = data.get("objective", "distance")
+    if objective not in OBJECTIVES:
+        raise ScenarioError(f"{where}: field 'objective' must be one of "
+                            f"{', '.join(OBJECTIVES)}, got {objective!r}")
     robots: list[tuple[int, Point]] = []
+    profiles: dict[int, Profile] = {}
     for k, raw in enumerate(raw_robots):
         label = f"robots[{k}]"
         raw = _object(raw, where, label)
@@ -175,31 +292,28 @@ def scenario_from_dict(data: Any, *, max_robots: int = 1000,
         if any(rid == r for r, _ in robots):
             raise ScenarioError(f"{where}: field '{label}.id' repeats robot id {rid}")
         robots.append((rid, _point(raw.get("start"), where, f"{label}.start")))
+        profiles[rid] = _profile(raw, where, label, speed)
     tasks: list[Task] = []
     seen: set[str] = set()
     for k, raw in enumerate(raw_tasks):
         label = f"tasks[{k}]"
-        raw = _object(raw, where, label)
-        tid = raw.get("id")
-        if not isinstance(tid, str) or not tid:
-            raise ScenarioError(f"{where}: field '{label}.id' must be a non-empty string")
-        if tid in seen:
-            raise ScenarioError(f"{where}: field '{label}.id' repeats task id '{tid}'")
-        seen.add(tid)
-        tasks.append(Task(tid, _point(raw.get("position"), where, f"{label}.position"),
-                          _number(raw.get("release", 0.0), where, f"{label}.release",
-                                  minimum=0.0)))
+        task = _task(_object(raw, where, label), where, label)
+        if task.id in seen:
+            raise ScenarioError(f"{where}: field '{label}.id' repeats task id '{task.id}'")
+        seen.add(task.id)
+        tasks.append(task)
     kills, joins = _events(_list(data, where, "events", required=False), where,
-                           {r for r, _ in robots})
-    known = {"name", "speed", "robots", "tasks", "events", "side"}
+                           {r for r, _ in robots}, speed, profiles)
+    known = {"name", "speed", "robots", "tasks", "events", "side", "objective"}
     return Scenario(name, speed, tuple(robots), tuple(tasks), kills, joins, side,
-                    {k: v for k, v in data.items() if k not in known})
+                    {k: v for k, v in data.items() if k not in known}, objective,
+                    _non_default(profiles, speed))
 
 
-def _events(raw_events: list[Any], where: str,
-            robots: set[int]) -> tuple[tuple[Kill, ...], tuple[Join, ...]]:
+def _events(raw_events: list[Any], where: str, robots: set[int], speed: float,
+            profiles: dict[int, Profile]) -> tuple[tuple[Kill, ...], tuple[Join, ...]]:
     """Kills and joins, checked in time order: a robot is killed at most once, only while it
-    exists, and a joining robot brings a new id."""
+    exists, and a joining robot brings a new id (its profile goes into ``profiles``)."""
     parsed: list[tuple[float, int, str, dict[str, Any]]] = []
     for k, raw in enumerate(raw_events):
         label = f"events[{k}]"
@@ -232,6 +346,7 @@ def _events(raw_events: list[Any], where: str,
             exists.add(rid)
             joins.append(Join(when, rid, _point(body.get("start"), where,
                                                 f"{label}.join.start")))
+            profiles[rid] = _profile(body, where, f"{label}.join", speed)
     return tuple(kills), tuple(joins)
 
 

@@ -21,17 +21,19 @@ import json
 import math
 import weakref
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import Any, Mapping, Protocol
 
 import numpy as np
 
 from gaca_ros.core.interface import AgentState, AllocatorFactory
+from gaca_ros.core.online.epoch import epoch_world, left_out
 from gaca_ros.core.online.robot import (EpochKey, EpochSpec, Knowledge, OnlineRobot,
-                                        OnlineSettings, RobotState)
-from gaca_ros.core.online.scenario import Point, Scenario, Task
-from gaca_ros.core.world import World, make_world
+                                        OnlineSettings, RobotState, StartReport)
+from gaca_ros.core.online.scenario import Point, Profile, Scenario, Task
+from gaca_ros.core.schedule import greedy_routes
+from gaca_ros.core.world import World, make_world, world_from_dict
 
 #: Loop passes without the clock moving before a run is declared stuck.
 _MAX_STALLS = 10_000
@@ -45,7 +47,8 @@ class Fleet(Protocol):
     messages: int
     bytes: int | None
 
-    def add_robot(self, robot: int, position: Point, now: float) -> None: ...
+    def add_robot(self, robot: int, position: Point, now: float,
+                  profile: Profile = Profile()) -> None: ...
 
     def remove_robot(self, robot: int, now: float) -> None: ...
 
@@ -54,6 +57,12 @@ class Fleet(Protocol):
     def observe(self, robot: int, position: Point, now: float) -> None: ...
 
     def goal(self, robot: int) -> Point | None: ...
+
+    def work_finish(self, robot: int) -> float | None:
+        """When ``robot``'s task at hand is finished, once it is there (else None)."""
+
+    def unassignable(self) -> set[str]:
+        """Open tasks no live robot can do (reported as ``unassignable``)."""
 
     def round(self, now: float) -> None: ...
 
@@ -70,6 +79,7 @@ class Body:
     position: Point
     alive: bool = True
     distance: float = 0.0
+    speed: float = 1.0
     path: list[tuple[float, float, float]] = field(default_factory=list)  # (t, x, y)
 
 
@@ -133,13 +143,12 @@ class SharedWorlds:
     def __init__(self) -> None:
         self._worlds: dict[tuple[Any, ...], World] = {}
 
-    def __call__(self, key: EpochKey, starts: Any, positions: Any) -> World:
-        content = (key, tuple(map(tuple, starts)), tuple(map(tuple, positions)))
+    def __call__(self, key: EpochKey, reports: Any, tasks: Any, objective: str) -> World:
+        content = (key, tuple(reports), tuple(tasks), objective)
         world = self._worlds.get(content)
         if world is None:
             self._worlds.clear()  # an older epoch's world is never asked for again
-            world = self._worlds[content] = make_world(starts, positions,
-                                                       name=f"epoch-{key[0]}")
+            world = self._worlds[content] = epoch_world(key, reports, tasks, objective)
         return world
 
 
@@ -161,11 +170,13 @@ class RobotFleet:
         self._epochs: dict[int, dict[str, Any]] = {}
         self._lost: set[int] = set()
 
-    def add_robot(self, robot: int, position: Point, now: float) -> None:
+    def add_robot(self, robot: int, position: Point, now: float,
+                  profile: Profile = Profile()) -> None:
         self.robots[robot] = OnlineRobot(robot, position, algorithm=self.algorithm,
                                          options=self.options, settings=self.settings,
                                          world_factory=self._worlds,
-                                         allocator_factory=self.allocator_factory)
+                                         allocator_factory=self.allocator_factory,
+                                         profile=profile)
 
     def remove_robot(self, robot: int, now: float) -> None:
         self._collect(self.robots.pop(robot))
@@ -183,6 +194,14 @@ class RobotFleet:
 
     def goal(self, robot: int) -> Point | None:
         return self.robots[robot].goal()
+
+    def work_finish(self, robot: int) -> float | None:
+        return self.robots[robot].work_finish()
+
+    def unassignable(self) -> set[str]:
+        """What every live robot's epoch found nobody can do."""
+        sets = [set(r.unassignable()) for r in self.robots.values()]
+        return set.intersection(*sets) if sets else set()
 
     def round(self, now: float) -> None:
         self._deliver([robot.tick(now) for robot in self.robots.values()], now)
@@ -238,7 +257,8 @@ class GreedyFleet:
         self._silent_since: dict[int, float] = {}
         self._events: list[dict[str, Any]] = []
 
-    def add_robot(self, robot: int, position: Point, now: float) -> None:
+    def add_robot(self, robot: int, position: Point, now: float,
+                  profile: Profile = Profile()) -> None:
         self._routes[robot] = []
         self._poses[robot] = position
 
@@ -262,6 +282,12 @@ class GreedyFleet:
     def goal(self, robot: int) -> Point | None:
         route = self._routes[robot]
         return self._tasks[route[0]].position if route else None
+
+    def work_finish(self, robot: int) -> float | None:
+        return None  # instantaneous tasks: done on arrival
+
+    def unassignable(self) -> set[str]:
+        return set()
 
     def round(self, now: float) -> None:
         for robot, since in sorted(self._silent_since.items()):
@@ -310,6 +336,103 @@ class GreedyFleet:
                                  "robot": robot})
 
 
+class ScheduledGreedyFleet(GreedyFleet):
+    """The dispatcher baseline of a heterogeneous scenario: a task, at its release, goes to
+    its cheapest feasible place by the scenario's objective in any robot's route after the
+    task in progress (``core.schedule.greedy_routes`` over the robots' remaining routes,
+    each from where and when it is free: ``core.online.epoch.epoch_world``). A robot works
+    at a task for its duration after its window opens. A task nobody can take waits:
+    reported ``unassignable`` when no live robot can do it at all, silently when the robots
+    that could are full or busy; waiting tasks are tried again when a robot joins or
+    finishes a task."""
+
+    def __init__(self, settings: OnlineSettings, objective: str) -> None:
+        super().__init__(settings)
+        self.objective = objective
+        self._profiles: dict[int, Profile] = {}
+        self._arrival: dict[int, float] = {}
+        self._waiting: dict[str, str | None] = {}  # task -> its unassignable reason, if any
+
+    def add_robot(self, robot: int, position: Point, now: float,
+                  profile: Profile = Profile()) -> None:
+        super().add_robot(robot, position, now, profile)
+        self._profiles[robot] = profile
+        self._retry(now)
+
+    def observe(self, robot: int, position: Point, now: float) -> None:
+        self._poses[robot] = position
+        route = self._routes[robot]
+        while route:
+            task = self._tasks[route[0]]
+            if math.dist(task.position, position) > self.settings.tolerance:
+                self._arrival.pop(robot, None)
+                return
+            if task.finish(self._arrival.setdefault(robot, now)) > now:
+                return
+            del self._arrival[robot]
+            self._events.append({"time": now, "event": "done", "task": route.pop(0),
+                                 "robot": robot, "position": list(position)})
+            self._started(robot, now)
+            self._retry(now)
+
+    def work_finish(self, robot: int) -> float | None:
+        route = self._routes.get(robot)
+        if robot not in self._arrival or not route:
+            return None
+        return self._tasks[route[0]].finish(self._arrival[robot])
+
+    def unassignable(self) -> set[str]:
+        return {task for task, reason in self._waiting.items() if reason is not None}
+
+    def _retry(self, now: float) -> None:
+        for task in sorted(self._waiting, key=lambda t: (self._tasks[t].release, t)):
+            self._insert(task, now)
+
+    def _free(self, robot: int, now: float) -> tuple[Point, float]:
+        """Where and when ``robot`` is free after its task in progress."""
+        route = self._routes[robot]
+        if not route:
+            return self._poses[robot], now
+        head = self._tasks[route[0]]
+        finish = self.work_finish(robot)
+        if finish is None:
+            speed = self._profiles[robot].speed
+            finish = head.finish(now + math.dist(self._poses[robot], head.position) / speed)
+        return head.position, finish
+
+    def _insert(self, task_id: str, now: float) -> None:
+        robots = sorted(self._routes)
+        reports = []
+        for r in robots:
+            start, ready = self._free(r, now)
+            reports.append(StartReport(r, start, tuple(self._routes[r][:1]), (), ready,
+                                       self._profiles[r]))
+        ids = [t for r in robots for t in self._routes[r][1:]] + [task_id]
+        new = len(ids) - 1
+        world = epoch_world((0, 0), reports, [self._tasks[t] for t in ids], self.objective)
+        tails, k = [], 0
+        for r in robots:
+            tails.append(list(range(k, k + len(self._routes[r][1:]))))
+            k += len(tails[-1])
+        placed = greedy_routes(world, tails, [new]) if robots else []
+        for robot, route in zip(robots, placed):
+            if new in route:
+                self._waiting.pop(task_id, None)
+                head = self._routes[robot][:1]
+                self._routes[robot][:] = head + [ids[j] for j in route]
+                self.messages += 1
+                self._events.append({"time": now, "event": "assigned", "task": task_id,
+                                     "robot": robot, "epoch": None})
+                if not head:
+                    self._started(robot, now)
+                return
+        reason = left_out(world).get(new) if robots else "no robot"
+        if reason is not None and self._waiting.get(task_id) != reason:
+            self._events.append({"time": now, "event": "unassignable", "task": task_id,
+                                 "reason": reason, "epoch": None})
+        self._waiting[task_id] = reason
+
+
 # ---------------------------------------------------------------------- simulator
 def _deadline(scenario: Scenario) -> float:
     """When a run that still has undone tasks is given up: long after any sane finish."""
@@ -317,8 +440,10 @@ def _deadline(scenario: Scenario) -> float:
                       + [j.start for j in scenario.joins], dtype=float)
     span = float(np.ptp(points, axis=0).sum()) if len(points) else 0.0
     last = max([0.0, *(t.release for t in scenario.tasks), *(k.time for k in scenario.kills),
-                *(j.time for j in scenario.joins)])
-    return last + 60.0 + 4.0 * (len(scenario.tasks) + 1) * span / scenario.speed
+                *(j.time for j in scenario.joins), *(t.window[0] for t in scenario.tasks)])
+    speed = min([scenario.speed, *(p.speed for p in scenario.profiles.values())])
+    work = sum(t.duration for t in scenario.tasks)
+    return last + 60.0 + 4.0 * (len(scenario.tasks) + 1) * span / speed + work
 
 
 def simulate_online(scenario: Scenario, fleet: Fleet, *, label: str = "") -> OnlineRun:
@@ -336,8 +461,9 @@ def simulate_online(scenario: Scenario, fleet: Fleet, *, label: str = "") -> Onl
     events: list[dict[str, Any]] = []
 
     def add(robot: int, start: Point, now: float) -> None:
-        bodies[robot] = Body(robot, start, path=[(now, *start)])
-        fleet.add_robot(robot, start, now)
+        profile = scenario.profile(robot)
+        bodies[robot] = Body(robot, start, path=[(now, *start)], speed=profile.speed)
+        fleet.add_robot(robot, start, now, profile)
 
     for robot, start in scenario.robots:
         add(robot, start, 0.0)
@@ -370,21 +496,26 @@ def simulate_online(scenario: Scenario, fleet: Fleet, *, label: str = "") -> Onl
         open_tasks -= {e["task"] for e in fresh if e["event"] == "done"}
         nobody = not any(b.alive for b in bodies.values()) and not any(
             kind == "join" for _, _, kind, _ in timeline[i:])
-        if (i == len(timeline) and not open_tasks) or nobody or now >= deadline:
+        # what is left, nobody alive can do, and no event to come can change that
+        stuck = i == len(timeline) and open_tasks <= fleet.unassignable()
+        if (i == len(timeline) and not open_tasks) or nobody or stuck or now >= deadline:
             break
         upcoming = timeline[i][0] if i < len(timeline) else math.inf
         # an arrival is news (a done task) that must be told before anything else happens
-        arrivals = [now + math.dist(b.position, goal) / scenario.speed
+        arrivals = [now + math.dist(b.position, goal) / b.speed
                     for b in bodies.values() if b.alive
                     and (goal := fleet.goal(b.robot)) is not None and goal != b.position]
+        # and so is the end of a task's work
+        finishes = [f for b in bodies.values() if b.alive
+                    and (f := fleet.work_finish(b.robot)) is not None and f > now]
         wake = fleet.next_wakeup(now)
-        later = min([upcoming, wake, deadline, *arrivals])
+        later = min([upcoming, wake, deadline, *arrivals, *finishes])
         stalled = stalled + 1 if later <= now else 0
         if stalled > _MAX_STALLS:  # a bug, never a result: fail loudly instead of hanging
             raise RuntimeError(f"{scenario.name}: simulated time stuck at {now}")
         for body in bodies.values():
             if body.alive:
-                _drive(body, fleet, now, later, scenario.speed)
+                _drive(body, fleet, now, later, body.speed)
         fresh = fleet.drain_events()
         events += fresh
         open_tasks -= {e["task"] for e in fresh if e["event"] == "done"}
@@ -446,12 +577,14 @@ def summarize(run: OnlineRun) -> dict[str, Any]:
     epochs = [e for e in run.events if e["event"] == "epoch"]
     iterations = [e["iterations"] for e in epochs]
     per_robot = {str(r): round(b.distance, 6) for r, b in sorted(run.bodies.items())}
+    hetero = {} if run.scenario.homogeneous else _hetero_figures(run, first_done)
     return {
         "method": run.label,
         "tasks": len(tasks),
         "done": len(done),
         "duplicated": sum(1 for n in done.values() if n > 1),
-        "lost": sorted(set(tasks) - set(done)),
+        "lost": sorted(set(tasks) - set(done) - set(hetero.get("unassignable", ()))),
+        **hetero,
         "distance": {"total": round(sum(b.distance for b in run.bodies.values()), 6),
                      "per_robot": per_robot},
         "makespan": round(max(first_done.values()), 6) if first_done else None,
@@ -468,6 +601,27 @@ def summarize(run: OnlineRun) -> dict[str, Any]:
     }
 
 
+def _hetero_figures(run: OnlineRun, first_done: dict[str, float]) -> dict[str, Any]:
+    """A heterogeneous run's own figures: its objective's value over the tasks done
+    (distance driven; priority x (finish - release) summed; the latest finish), the tasks
+    never done that were reported unassignable (with the last reason), and the done events
+    by a robot lacking a capability the task requires (never, if the rules hold)."""
+    scenario = run.scenario
+    tasks = scenario.task_by_id
+    if scenario.objective == "distance":
+        value = sum(b.distance for b in run.bodies.values())
+    elif scenario.objective == "time":
+        value = sum(tasks[t].priority * (f - tasks[t].release) for t, f in first_done.items())
+    else:
+        value = max(first_done.values(), default=0.0)
+    reasons = {e["task"]: e["reason"] for e in run.events if e["event"] == "unassignable"}
+    violations = [e["task"] for e in run.events if e["event"] == "done"
+                  and not scenario.profile(e["robot"]).can(tasks[e["task"]])]
+    return {"objective": scenario.objective, "cost": round(float(value), 6),
+            "unassignable": {t: r for t, r in sorted(reasons.items()) if t not in first_done},
+            "capability_violations": sorted(violations)}
+
+
 def run_online(scenario: Scenario, algorithm: str = "gaca", *,
                settings: OnlineSettings | None = None,
                options: Mapping[str, Any] | None = None,
@@ -475,15 +629,25 @@ def run_online(scenario: Scenario, algorithm: str = "gaca", *,
     """One online run: ``algorithm`` is gaca, cbba (decentralised, per ``settings``) or
     greedy (the dispatcher baseline); with ``allocator_factory`` the fleet runs the same
     epochs with that allocator instead, and ``algorithm`` only names the run."""
-    settings = settings or OnlineSettings()
+    settings = replace(settings or OnlineSettings(), objective=scenario.objective)
     if algorithm == "greedy" and allocator_factory is None:
-        return simulate_online(scenario, GreedyFleet(settings), label="greedy")
+        greedy = (GreedyFleet(settings) if scenario.homogeneous
+                  else ScheduledGreedyFleet(settings, scenario.objective))
+        return simulate_online(scenario, greedy, label="greedy")
     label = algorithm if settings.reallocate else f"{algorithm}-no-reallocation"
     return simulate_online(scenario, RobotFleet(algorithm, settings, options,
                                                 allocator_factory), label=label)
 
 
 def hindsight_world(scenario: Scenario) -> World:
-    """Every task known at t = 0 to the robots present at t = 0 (the hindsight problem)."""
-    return make_world([p for _, p in scenario.robots], [t.position for t in scenario.tasks],
-                      name=f"{scenario.name}-hindsight")
+    """Every task known at t = 0 to the robots present at t = 0 (the hindsight problem),
+    with the scenario's fields and objective."""
+    name = f"{scenario.name}-hindsight"
+    if scenario.homogeneous:
+        return make_world([p for _, p in scenario.robots],
+                          [t.position for t in scenario.tasks], name=name)
+    return world_from_dict({
+        "name": name, "objective": scenario.objective,
+        "agents": [{"position": list(p), **scenario.profile(r).fields()}
+                   for r, p in scenario.robots],
+        "tasks": [{"position": list(t.position), **t.fields()} for t in scenario.tasks]})

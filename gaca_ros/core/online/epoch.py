@@ -1,0 +1,153 @@
+"""The world an epoch allocates, and who allocates a heterogeneous one.
+
+Every roster member builds the epoch's world from the same start reports and the epoch's
+tasks, so nothing here may read a robot's private state or clock. A paper epoch (distance
+objective, plain tasks, robots without capabilities or capacities) is exactly the world the
+homogeneous online layer always built. A heterogeneous one carries the robots' speeds,
+capabilities and room (capacity less the tasks each keeps) and the tasks' fields, its times
+counted from ``t0``, the earliest moment a roster member is free (the earliest ``ready``):
+windows shift by ``t0``, and a robot busy with its committed task until ``ready`` starts
+``ready - t0`` late, which the world's travel table carries as distance driven at its speed
+(only when times matter: a deadline or a time objective). The time objective online,
+priority x (finish - release), differs from the world's priority x finish by a constant.
+"""
+
+from __future__ import annotations
+
+import math
+import weakref
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any, Sequence
+
+import numpy as np
+
+from gaca_ros.core.algorithms import descriptor, make_allocator
+from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, AllocatorFactory, readonly
+from gaca_ros.core.objective_moves import improve
+from gaca_ros.core.online.scenario import Task
+from gaca_ros.core.schedule import greedy_routes, unassigned
+from gaca_ros.core.world import World, make_world, world_from_dict
+
+if TYPE_CHECKING:
+    from gaca_ros.core.online.robot import EpochKey, StartReport
+
+#: Reasons of ``core.schedule.unassigned`` that no allocation of the epoch's roster can
+#: change: reported as ``unassignable`` and left until the roster changes (a join).
+PERMANENT = ("no robot has", "unreachable", "deadline unreachable")
+
+
+def plain_epoch(reports: Sequence[StartReport], tasks: Sequence[Task], objective: str) -> bool:
+    """The paper's epoch: its world is the homogeneous one, built as it always was."""
+    return (objective == "distance" and all(t.plain for t in tasks)
+            and not any(r.profile.capabilities or r.profile.capacity is not None
+                        for r in reports))
+
+
+def epoch_world(key: EpochKey, reports: Sequence[StartReport], tasks: Sequence[Task],
+                objective: str = "distance") -> World:
+    """The world of epoch ``key``: robots in roster order at their reported starts, the
+    epoch's free tasks in its order (see the module docstring)."""
+    name = f"epoch-{key[0]}"
+    starts = [r.start for r in reports]
+    if plain_epoch(reports, tasks, objective):
+        return make_world(starts, [t.position for t in tasks], name=name)
+    t0 = min(r.ready for r in reports)
+    agents = [{"position": list(r.start), "speed": r.profile.speed,
+               "capabilities": sorted(r.profile.capabilities)} for r in reports]
+    data: dict[str, Any] = {"name": name, "objective": objective, "agents": agents,
+                            "tasks": [_relative(t, t0) for t in tasks]}
+    timed = objective != "distance" or any(math.isfinite(t.window[1]) for t in tasks)
+    if timed and tasks:
+        points = np.array([*starts, *(t.position for t in tasks)], dtype=float)
+        diff = points[:, None, :] - points[None, len(reports):, :]
+        table = np.sqrt((diff ** 2).sum(axis=-1))
+        late = np.array([(r.ready - t0) * r.profile.speed for r in reports])
+        table[:len(reports)] += late[:, None]
+        data["costs"] = table.tolist()
+    world = world_from_dict(data)
+    # room: what each robot may take besides the tasks it keeps (0: full, online only)
+    room = tuple(None if r.profile.capacity is None else max(0, r.profile.capacity - len(r.kept))
+                 for r in reports)
+    return replace(world, capacity=room) if any(c is not None for c in room) else world
+
+
+def _relative(task: Task, t0: float) -> dict[str, Any]:
+    end = task.window[1] - t0
+    start = min(max(0.0, task.window[0] - t0), end)
+    fields = task.fields()
+    fields.pop("window", None)
+    return {"position": list(task.position), **fields,
+            "window": [start, None if math.isinf(end) else end]}
+
+
+def left_out(world: World) -> dict[int, str]:
+    """Tasks of the epoch's world no roster member can do even alone, with the reason."""
+    return {j: reason for j, reason in unassigned(world, [[] for _ in world.agents]).items()
+            if reason.startswith(PERMANENT) and not reason.endswith("beside other tasks")}
+
+
+def hetero_aware(algorithm: str) -> bool:
+    """Whether ``algorithm``'s allocator honours heterogeneous worlds itself."""
+    return descriptor(algorithm).hetero
+
+
+def epoch_allocator(algorithm: str, world: World, index: int, options: dict[str, Any],
+                    factory: AllocatorFactory | None = None) -> Allocator:
+    """Robot ``index``'s allocator of an epoch: ``factory`` when given, else ``algorithm``
+    of ``core.algorithms``, unless the world is heterogeneous and the algorithm does not
+    honour it: then every member computes the same :func:`schedule_allocator` solution."""
+    if factory is not None:
+        return factory(world, index, **options)
+    if world.homogeneous or hetero_aware(algorithm):
+        return make_allocator(algorithm, world, index, **options)
+    return schedule_allocator(world, index)
+
+
+_SOLVED: weakref.WeakKeyDictionary[World, list[list[int]]] = weakref.WeakKeyDictionary()
+
+
+def schedule_allocator(world: World, agent_id: int) -> SolvedAllocator:
+    """Cheapest feasible insertion by the objective, polished by the objective-priced moves
+    (``core.schedule.greedy_routes`` + ``core.objective_moves.improve``): deterministic, so
+    every member of the epoch computes the same routes, and nothing is negotiated. It
+    stands in for an algorithm whose descriptor does not say ``hetero`` (an in-process
+    fleet sharing one world solves it once)."""
+    if world not in _SOLVED:
+        _SOLVED[world] = improve(world, greedy_routes(world))
+    return SolvedAllocator(world, agent_id, _SOLVED[world], "schedule")
+
+
+class SolvedAllocator:
+    """One robot's view of a solution computed whole, behind the ``Allocator`` interface:
+    converged from its first step, it broadcasts the owners it read (no bids, no clock)."""
+
+    def __init__(self, world: World, agent_id: int, routes: list[list[int]],
+                 label: str) -> None:
+        self.agent_id = agent_id
+        self.label = label
+        self._routes = routes
+        self._owners = np.full(world.n_tasks, UNASSIGNED, dtype=np.int64)
+        for robot, route in enumerate(routes):
+            self._owners[route] = robot
+        self._n_agents = world.n_agents
+
+    def local_step(self) -> None:
+        """Nothing to decide: the solution is complete."""
+
+    def outgoing_state(self) -> AgentState:
+        return AgentState(algorithm=self.label, sender=self.agent_id, step=1,
+                          z=readonly(self._owners, np.int64),
+                          y=readonly(np.zeros(self._owners.size), np.float64),
+                          s=readonly(np.zeros(self._n_agents), np.float64), done=True)
+
+    def incoming_states(self, states: Sequence[AgentState]) -> None:
+        """Nothing to agree on: every member read the same solution."""
+
+    def converged(self) -> bool:
+        return True
+
+    def route(self) -> list[int]:
+        return list(self._routes[self.agent_id])
+
+    def believed_owners(self) -> np.ndarray:
+        return self._owners.copy()
