@@ -14,5 +14,9 @@
     heartbeat: 0.5
     discovery_rounds: 2
     reallocate: true
+    objective: distance
+    speed: 1.0
+    capabilities: []
+    capacity: 0
     max_message_bytes: 8388608
     keystore: ''

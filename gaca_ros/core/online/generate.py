@@ -12,13 +12,12 @@ adds a heterogeneous fleet's fields to one, from a stream of their own.
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
 
 from gaca_ros.core.generate import SIDE_RANGE
-from gaca_ros.core.online.scenario import Join, Kill, Profile, Scenario, Task
+from gaca_ros.core.online.scenario import NO_WINDOW, Join, Kill, Profile, Scenario, Task
 from gaca_ros.core.world import OBJECTIVES
 
 #: Default length of the release stream (simulated seconds at speed 1, about one side).
@@ -124,7 +123,7 @@ def hetero_scenario(n_robots: int, *, seed: int = 0, index: int = 0,
         duration=round(float(duration[j]), 3), priority=float(priority[j]),
         window=((round(task.release + float(opens[j]), 6),
                  round(task.release + float(opens[j] + lasts[j]), 6))
-                if windowed[j] else (0.0, math.inf)))
+                if windowed[j] else NO_WINDOW))
         for j, task in enumerate(base.tasks))
     name = f"hetero-{objective}-a{n_robots}-s{seed}-{index:04d}"
     return replace(base, name=name, tasks=tasks, objective=objective,

@@ -31,6 +31,8 @@ from gaca_ros.core.world import (OBJECTIVES, WorldError, agent_fields, task_fiel
                                  world_from_dict)
 
 Point = tuple[float, float]
+#: A task's window when it has none: open from the start, no deadline.
+NO_WINDOW = (0.0, math.inf)
 
 
 class ScenarioError(WorldError):
@@ -47,14 +49,14 @@ class Task:
     release: float = 0.0
     requires: frozenset[str] = frozenset()
     duration: float = 0.0
-    window: tuple[float, float] = (0.0, math.inf)
+    window: tuple[float, float] = NO_WINDOW
     priority: float = 1.0
 
     @property
     def plain(self) -> bool:
         """The paper's task: instantaneous, no window, needs nothing, weight 1."""
         return (not self.requires and self.duration == 0.0 and self.priority == 1.0
-                and self.window == (0.0, math.inf))
+                and self.window == NO_WINDOW)
 
     def finish(self, arrival: float) -> float:
         """When a robot arriving at ``arrival`` finishes it: after the window opens and
@@ -68,7 +70,7 @@ class Task:
             out["requires"] = sorted(self.requires)
         if self.duration:
             out["duration"] = self.duration
-        if self.window != (0.0, math.inf):
+        if self.window != NO_WINDOW:
             out["window"] = [self.window[0],
                              None if math.isinf(self.window[1]) else self.window[1]]
         if self.priority != 1.0:

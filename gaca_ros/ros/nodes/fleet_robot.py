@@ -36,7 +36,7 @@ from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.wire import fleet as wire
-from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT, fleet_options
+from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT, fleet_options, robot_profile
 from gaca_ros.ros.protocol.gate import RoundGate
 from gaca_ros.ros.nodes.poses import pose_reader, pose_stamped, route_markers, route_path
 from gaca_ros.ros.nodes.diagnostics import publish_status
@@ -95,7 +95,9 @@ class FleetRobotNode(Node):
         self.settings = OnlineSettings(round_time=p.round_time, dropout=p.dropout_timeout,
                                        heartbeat=p.heartbeat,
                                        discovery_rounds=p.discovery_rounds,
-                                       tolerance=p.goal_tolerance, reallocate=p.reallocate)
+                                       tolerance=p.goal_tolerance, reallocate=p.reallocate,
+                                       objective=p.objective)
+        self.profile = robot_profile(p.speed, p.capabilities, p.capacity)
         pose_type, self._read_pose = pose_reader(p.pose_type)
         self.robot: OnlineRobot | None = None  # created at the first pose
         self.gate = RoundGate(p.round_timeout)
@@ -155,12 +157,16 @@ class FleetRobotNode(Node):
         if self.robot is None:
             self.robot = OnlineRobot(self.robot_id, point, algorithm=self.params.algorithm,
                                      options=fleet_options(self.params.exchange),
-                                     settings=self.settings)
+                                     settings=self.settings, profile=self.profile)
             self.get_logger().info(f"robot {self.robot_id}: first pose ({point[0]:.2f}, "
                                    f"{point[1]:.2f}); joining the fleet")
             for kind, item in self._pending:
                 self._apply(kind, item, now)
             self._pending.clear()
+        self._pose(point, now)
+
+    def _pose(self, point: tuple[float, float], now: float) -> None:
+        assert self.robot is not None
         before = len(self.robot.route())
         self.robot.pose(point, now)
         if len(self.robot.route()) != before:  # a task done: told at once, between rounds
@@ -245,6 +251,9 @@ class FleetRobotNode(Node):
                                    f"{self.resolve_topic_name(self.params.pose_topic)}; "
                                    "not bidding", throttle_duration_sec=LOG_THROTTLE)
             return
+        finish = self.robot.work_finish()
+        if finish is not None and self._now() >= finish:
+            self._pose(self.robot.position, self._now())  # the work is over: done now
         self._step(self._now())
 
     # ------------------------------------------------------------------ rounds
@@ -309,7 +318,11 @@ class FleetRobotNode(Node):
             self._event_pub.publish(String(data=wire.encode_event(self.robot_id, event)))
             status = _STATUS_OF.get(event["event"])
             if status is not None:
-                self._status(event["task"], status, event["robot"], event.get("epoch"), now)
+                finish = event["time"] if status == "done" else None
+                expected = None if finish is not None else \
+                    robot.expected_finishes(now).get(event["task"])
+                self._status(event["task"], status, event["robot"], event.get("epoch"), now,
+                             expected, finish)
             elif event["event"] == "silent":
                 self.get_logger().warning(
                     f"robot {self.robot_id}: silent for {event['seconds']:.1f} s of ROS time, "
@@ -339,9 +352,13 @@ class FleetRobotNode(Node):
         self._goal_shown = goal
 
     def _status(self, task_id: str, status: str, robot: int | None, epoch: int | None,
-                now: float) -> None:
+                now: float, expected_finish: float | None = None,
+                finish: float | None = None) -> None:
+        """One task's status; ``expected_finish`` (assigned, active: this robot's estimate,
+        driving on from its pose now) and ``finish`` (done) when known."""
         self._status_pub.publish(String(data=wire.encode_status(wire.TaskStatus(
-            task_id, status, robot, epoch, max(0.0, now), self.robot_id))))
+            task_id, status, robot, epoch, max(0.0, now), self.robot_id, expected_finish,
+            finish))))
 
     def _reject(self, kind: str, exc: CodecError | TrustError) -> None:
         self.dropped[exc.reason] += 1

@@ -1,10 +1,12 @@
 """``fleet_sim``: the simulated fleet that stands in for Nav2 and the robots' bodies.
 
-Point robots drive at the scenario's speed along the routes their fleet robots publish
-(``/robot_<id>/gaca/route``), their poses go out on ``/robot_<id>/pose`` at ``pose_rate``
-(and at once on every arrival at a route point), and ``/clock`` advances by
-``time_scale`` simulated seconds per wall second, so every other node runs on
-``use_sim_time``. A robot whose state has not been heard for ``stall_timeout`` holds still.
+Point robots drive, each at its own speed (the scenario's), along the routes their fleet
+robots publish (``/robot_<id>/gaca/route``), and hold at a task that takes time (its
+duration, a window not open yet: learnt from ``/fleet/tasks``) until the robot's route
+moves on; their poses go out on ``/robot_<id>/pose`` at ``pose_rate`` (and at once on every
+arrival at a route point), and ``/clock`` advances by ``time_scale`` simulated seconds per
+wall second, so every other node runs on ``use_sim_time``. A robot whose state has not been
+heard for ``stall_timeout`` holds still.
 
 More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.nodes.fleet_sim``.
 """
@@ -30,27 +32,32 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String
 
 from gaca_ros.wire.codec import CodecError
-from gaca_ros.core.online.scenario import Scenario, load_scenario
+from gaca_ros.core.online.scenario import Point, Scenario, Task, load_scenario
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
-from gaca_ros.ros.protocol.fleet_params import FLEET_SIM
+from gaca_ros.ros.protocol.fleet_params import FLEET_SIM, profile_parameters
 from gaca_ros.ros.protocol.motion import Body
 from gaca_ros.ros.nodes.poses import pose_stamped
 from gaca_ros.ros.nodes.fleet_robot import STATE_FLEET
 from gaca_ros.ros.runtime import spin_until_shutdown as spin
 from gaca_ros.ros.runtime import start_process
-from gaca_ros.wire.fleet import decode_state
+from gaca_ros.wire.fleet import decode_state, decode_tasks
 from gaca_ros.wire.trust import body_of
 
 
 def robot_groups(scenario: Scenario, per_process: int) -> list[list[int]]:
-    """Robot ids per process: initial robots in groups of ``per_process`` (those the
-    scenario kills alone, so a kill takes no other robot along), each joining robot alone."""
+    """Robot ids per process: initial robots of one profile (a process has one speed,
+    capabilities and capacity) in groups of ``per_process`` (those the scenario kills
+    alone, so a kill takes no other robot along), each joining robot alone."""
     if per_process < 1:
         raise ValueError("robots_per_process must be at least 1")
     killed = {k.robot for k in scenario.kills}
-    healthy = [r for r, _ in scenario.robots if r not in killed]
-    groups = [healthy[k:k + per_process] for k in range(0, len(healthy), per_process)]
+    alike: dict[Any, list[int]] = {}
+    for r, _ in scenario.robots:
+        if r not in killed:
+            alike.setdefault(scenario.profile(r), []).append(r)
+    groups = [same[k:k + per_process] for same in alike.values()
+              for k in range(0, len(same), per_process)]
     groups += [[r] for r, _ in scenario.robots if r in killed]
     groups += [[j.robot] for j in scenario.joins]
     return sorted(groups)
@@ -108,10 +115,12 @@ class FleetSimNode(Node):
             self._wire_robot(robot)
         for robot in self._joins:
             self._wire_robot(robot)
+        self._tasks: dict[Point, list[Task]] = {}  # known tasks by position
         for robot, start in self.scenario.robots:
-            self.bodies[robot] = Body(robot, start, self.scenario.speed)
+            self.bodies[robot] = self._body(robot, start)
         self.create_subscription(String, topics.FLEET_STATE, self._on_state,
                                  qos.state(fleet_size=STATE_FLEET))
+        self.create_subscription(String, topics.FLEET_TASKS, self._on_tasks, qos.tasks())
         self.create_subscription(String, topics.SIM_CONTROL, self._on_control, qos.tasks())
         if p.run_dir:
             self._start_robots(FsPath(p.run_dir))
@@ -135,7 +144,8 @@ class FleetSimNode(Node):
         run_dir.mkdir(parents=True, exist_ok=True)
         extra = json.loads(self.params.robot_parameters or "{}")
         for ids in robot_groups(self.scenario, self.params.robots_per_process):
-            spec = robot_spec(ids, extra)
+            spec = robot_spec(ids, {**extra,
+                                    **profile_parameters(self.scenario.profile(ids[0]))})
             self.processes[spec.label] = start_node(spec, run_dir=run_dir, env=os.environ,
                                                     isolation_=Isolation("inherited"))
             for robot in ids:
@@ -147,6 +157,27 @@ class FleetSimNode(Node):
         from gaca_ros.ros.runner.supervise import stop_processes
 
         stop_processes(list(self.processes.values()))
+
+    # ------------------------------------------------------- bodies and work
+
+    def _body(self, robot: int, start: Point) -> Body:
+        """Robot ``robot``'s body at ``start``: its own speed, holding where there is work."""
+        return Body(robot, start, self.scenario.profile(robot).speed, stops=self._works_at)
+
+    def _on_tasks(self, msg: String) -> None:
+        """Learn what the tasks announced take (unchecked: the robots check what they take)."""
+        try:
+            tasks = decode_tasks(body_of(msg.data), now=self.now)
+        except CodecError:
+            return
+        for task in tasks:
+            here = self._tasks.setdefault(task.position, [])
+            if all(t.id != task.id for t in here):
+                here.append(task)
+
+    def _works_at(self, point: Point) -> bool:
+        """A body arriving at ``point`` holds: a task there takes time or has not opened."""
+        return any(t.duration > 0 or t.window[0] > self.now for t in self._tasks.get(point, ()))
 
     # -------------------------------------------------------------- callbacks
 
@@ -196,7 +227,7 @@ class FleetSimNode(Node):
         if join is None or robot in self.bodies or robot in self._joined:
             return
         self._joined.add(robot)
-        body = self.bodies[robot] = Body(robot, join.start, self.scenario.speed)
+        body = self.bodies[robot] = self._body(robot, join.start)
         self._publish_pose(body)
         self.get_logger().info(f"robot {robot} joined at t={self._scenario_time():.2f}")
 

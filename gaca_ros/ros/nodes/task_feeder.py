@@ -1,7 +1,8 @@
 """The task feeder: plays a scenario's timeline onto the fleet's topics.
 
 Each batch of tasks with one release time goes out as one ``task.v1`` message on
-``/fleet/tasks`` at that scenario time, cancellations (``cancel`` parameter) on
+``/fleet/tasks`` at that scenario time (with the tasks' fields; windows, scenario times in
+the file, become the fleet's ROS time), cancellations (``cancel`` parameter) on
 ``/fleet/cancel``, kills and joins on ``/fleet/sim/control`` for the simulated fleet.
 Scenario time counts from the sim's start (``/fleet/sim/start``) on the ROS clock. With a
 keystore (``keystore`` parameter or ``$GACA_KEYSTORE``) tasks and cancels are signed as
@@ -23,7 +24,7 @@ from typing import Any, Sequence
 from rclpy.node import Node
 from std_msgs.msg import String
 
-from gaca_ros.core.online.scenario import Scenario, Task, load_scenario
+from gaca_ros.core.online.scenario import NO_WINDOW, Scenario, Task, load_scenario
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.wire import fleet as wire
@@ -44,13 +45,14 @@ class Entry:
     text: str
 
 
-def timeline(scenario: Scenario,
-             cancels: Sequence[tuple[str, float]] = ()) -> list[Entry]:
+def timeline(scenario: Scenario, cancels: Sequence[tuple[str, float]] = (),
+             start: float = 0.0) -> list[Entry]:
     """What the feeder publishes, in time order: task batches per release time, cancels,
-    kills and joins (the latter two for the simulated fleet)."""
+    kills and joins (the latter two for the simulated fleet); ``start`` is the scenario's
+    start in ROS time, which task windows are shifted by."""
     batches: dict[float, list[Task]] = {}
     for task in scenario.tasks:
-        batches.setdefault(task.release, []).append(task)
+        batches.setdefault(task.release, []).append(_in_ros_time(task, start))
     entries = [Entry(t, topics.FLEET_TASKS, wire.encode_tasks(batch))
                for t, batch in batches.items()]
     entries += [Entry(t, topics.FLEET_CANCEL, wire.encode_cancel([task]))
@@ -64,6 +66,13 @@ def timeline(scenario: Scenario,
     return sorted(entries, key=lambda e: (e.time, order[e.topic]))
 
 
+def _in_ros_time(task: Task, start: float) -> Task:
+    """``task`` with its window (scenario times) on the ROS clock of a run from ``start``."""
+    if task.window == NO_WINDOW:
+        return task
+    return replace(task, window=(task.window[0] + start, task.window[1] + start))
+
+
 class FeederNode(Node):
     """Publishes the timeline on the ROS clock (see the module docstring)."""
 
@@ -71,10 +80,10 @@ class FeederNode(Node):
         super().__init__("task_feeder", **kwargs)
         self.params = params.declare(self, FEEDER)
         self.scenario = load_scenario(self.params.scenario_file)
-        trust = Trust.from_parameter(self.params.keystore, task_source_identity(0))
-        warn_if_insecure(trust, "task feeder", node=self)
-        self.entries = [e if e.topic == topics.SIM_CONTROL else replace(e, text=trust.seal(e.text))
-                        for e in timeline(self.scenario, parse_cancels(self.params.cancel))]
+        self.trust = Trust.from_parameter(self.params.keystore, task_source_identity(0))
+        warn_if_insecure(self.trust, "task feeder", node=self)
+        self.cancels = parse_cancels(self.params.cancel)
+        self.entries: list[Entry] = []  # made at the start, whose time the windows need
         self.published = 0
         self.start: float | None = None
         self._matched = {topic: 0 for topic in self._topics()}
@@ -91,6 +100,9 @@ class FeederNode(Node):
         start = parse_start(msg.data)
         if start is not None and self.start is None:
             self.start = start
+            self.entries = [e if e.topic == topics.SIM_CONTROL
+                            else replace(e, text=self.trust.seal(e.text))
+                            for e in timeline(self.scenario, self.cancels, start)]
             self.get_logger().info(f"scenario {self.scenario.name!r}: {len(self.entries)} "
                                    f"publications from ROS time {start:.3f}")
 

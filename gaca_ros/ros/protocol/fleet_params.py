@@ -8,6 +8,10 @@ timeouts by its time scale so that they mean the same wall-clock margins at any 
 
 from __future__ import annotations
 
+from typing import Any, Sequence
+
+from gaca_ros.core.online.scenario import Profile
+from gaca_ros.core.world import WorldError, agent_fields
 # the same table builder as every other node's parameters (YAML defaults + descriptions)
 from gaca_ros.ros.protocol.params import _LIMITS, FLOAT_MAX, INT_MAX, Param
 from gaca_ros.ros.protocol.params import _Doc as Doc
@@ -43,6 +47,15 @@ FLEET_ROBOT: tuple[Param, ...] = table("fleet_robot", {
                             "propose an epoch.", (0, INT_MAX)),
     "reallocate": Doc("Re-allocate every open task each epoch (false: keep routes, allocate "
                       "only what nobody holds)."),
+    "objective": Doc("What epochs minimise: distance (summed route length, the paper), time "
+                     "(summed priority x (finish - release)) or makespan (the latest "
+                     "finish); every robot of the fleet must set the same."),
+    "speed": Doc("This robot's driving speed (m/s), as its driver really drives; epochs "
+                 "time its routes by it.", (1e-9, FLOAT_MAX)),
+    "capabilities": Doc("What this robot can do, e.g. [lift, cold]: it is offered only the "
+                        "tasks whose requires it holds all of.", array_of=str),
+    "capacity": Doc("Most tasks this robot holds at once, the one in progress included "
+                    "(0: unlimited).", (0, INT_MAX)),
     "max_message_bytes": _LIMITS["max_message_bytes"],
     "keystore": Doc("Keystore directory (gaca keystore create): seal states as robot/<id> "
                     "(a MAC per robot on the roster), take only states sealed by the robot "
@@ -50,6 +63,23 @@ FLEET_ROBOT: tuple[Param, ...] = table("fleet_robot", {
                     "coordinator; RViz goal poses cannot be signed and are dropped. Empty: "
                     "$GACA_KEYSTORE, else nothing is sealed or checked."),
 })
+
+def robot_profile(speed: float, capabilities: Sequence[str], capacity: int) -> Profile:
+    """A fleet robot's profile from its ``speed``, ``capabilities`` and ``capacity``
+    parameters (capacity 0: unlimited); a bad value is a ValueError naming it."""
+    try:
+        return Profile(*agent_fields({"speed": speed, "capabilities": list(capabilities),
+                                      "capacity": capacity or None}, "fleet_robot",
+                                     "parameters"))
+    except WorldError as exc:
+        raise ValueError(str(exc)) from None
+
+
+def profile_parameters(profile: Profile) -> dict[str, Any]:
+    """The ``fleet_robot`` parameters of ``profile`` (what the runner gives each robot)."""
+    return {"speed": profile.speed, "capabilities": sorted(profile.capabilities),
+            "capacity": profile.capacity or 0}
+
 
 def fleet_options(exchange: bool) -> dict[str, bool]:
     """The epoch allocator's options of a fleet robot: the exchange phase only when set,

@@ -4,14 +4,16 @@ A :class:`Body` drives at constant speed through the waypoints of its robot's la
 (the ``nav_msgs/Path`` without its first pose, which is where the robot was). Arrivals at
 waypoints are reported with the exact time and point, because a fleet robot decides that
 a task is done from a pose within tolerance, and a fixed-rate pose stream would step over
-a point the body only passes through.
+a point the body only passes through. At a waypoint where ``stops`` says there is work (a
+task's duration, a window not yet open) the body holds until its robot's route moves on:
+the robot, not the body, decides when the work is done.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Callable, Sequence
 
 Point = tuple[float, float]
 
@@ -26,6 +28,9 @@ class Body:
     waypoints: list[Point] = field(default_factory=list)
     distance: float = 0.0
     reached: Point | None = None  # the last waypoint arrived at (see follow)
+    #: Whether the body must hold at a waypoint it reaches (None: never).
+    stops: Callable[[Point], bool] | None = field(default=None, repr=False, compare=False)
+    holding: Point | None = None  # the waypoint it works at, until the route moves on
 
     def follow(self, route: Sequence[Point]) -> None:
         """Drive the route's waypoints from now on. A route that still starts at the last
@@ -36,13 +41,14 @@ class Body:
             points = points[1:]
         else:
             self.reached = None
+            self.holding = None  # the robot moved on: the work there is done
         self.waypoints = points
 
     def advance(self, seconds: float) -> list[Point]:
         """Drive for ``seconds``; the waypoints reached on the way, in order."""
         arrived: list[Point] = []
         budget = seconds * self.speed
-        while self.waypoints and budget > 0.0:
+        while self.waypoints and budget > 0.0 and self.holding is None:
             goal = self.waypoints[0]
             gap = math.dist(self.position, goal)
             if gap > budget:
@@ -57,4 +63,6 @@ class Body:
             self.reached = goal
             self.waypoints.pop(0)
             arrived.append(goal)
+            if self.stops is not None and self.stops(goal):
+                self.holding = goal
         return arrived

@@ -148,7 +148,8 @@ class FleetRun:
 
 
 def robot_spec(ids: Sequence[int], extra: Mapping[str, Any]) -> NodeSpec:
-    """The ``fleet_robot`` process of robots ``ids``."""
+    """The ``fleet_robot`` process of robots ``ids`` (one profile: ``extra`` holds their
+    ``speed``, ``capabilities`` and ``capacity``, see ``fleet_sim.robot_groups``)."""
     values = {**extra, "robot_ids": list(ids)}
     label = f"robot_{ids[0]}" if len(ids) == 1 else f"robots_{ids[0]}-{ids[-1]}"
     return NodeSpec("fleet_robot", label, {**params.merged(FLEET_ROBOT, values),
@@ -171,7 +172,7 @@ def fleet_specs(scenario_path: Path, directory: Path, config: FleetModeConfig,
     keystore = {"keystore": "" if config.keystore is None else
                 str(Path(config.keystore).resolve())}
     robot = {"algorithm": config.algorithm, "exchange": config.exchange,
-             "goal_tolerance": config.settings.tolerance,
+             "objective": scenario.objective, "goal_tolerance": config.settings.tolerance,
              "discovery_rounds": config.settings.discovery_rounds,
              "reallocate": config.settings.reallocate, **timing, **keystore}
     sim = {"scenario_file": str(scenario_path), "time_scale": float(scale),
