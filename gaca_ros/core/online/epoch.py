@@ -80,10 +80,18 @@ def _relative(task: Task, t0: float) -> dict[str, Any]:
             "window": [start, None if math.isinf(end) else end]}
 
 
+_LEFT_OUT: weakref.WeakKeyDictionary[World, dict[int, str]] = weakref.WeakKeyDictionary()
+
+
 def left_out(world: World) -> dict[int, str]:
-    """Tasks of the epoch's world no roster member can do even alone, with the reason."""
-    return {j: reason for j, reason in unassigned(world, [[] for _ in world.agents]).items()
+    """Tasks of the epoch's world no roster member can do even alone, with the reason
+    (once per world: an in-process fleet's members share it)."""
+    found = _LEFT_OUT.get(world)
+    if found is None:
+        found = _LEFT_OUT[world] = {
+            j: reason for j, reason in unassigned(world, [[] for _ in world.agents]).items()
             if reason.startswith(PERMANENT) and not reason.endswith("beside other tasks")}
+    return dict(found)
 
 
 def hetero_aware(algorithm: str) -> bool:
