@@ -47,6 +47,24 @@ def test_robots_share_a_process_only_with_their_own_profile(tmp_path):
     assert scenario.profile(2) == Profile(2.0, frozenset({"lift"}), 2)
 
 
+def test_a_fleet_robot_takes_its_profile_and_objective_from_parameters(ros_context):
+    from rclpy.parameter import Parameter
+
+    from gaca_ros.ros.nodes.fleet_robot import FleetRobotNode
+
+    node = FleetRobotNode(4, context=ros_context, parameter_overrides=[
+        Parameter("capabilities", value=["lift"]), Parameter("speed", value=1.5),
+        Parameter("capacity", value=3), Parameter("objective", value="time")])
+    try:
+        assert node.profile == Profile(1.5, frozenset({"lift"}), 3)
+        assert node.settings.objective == "time"
+    finally:
+        node.destroy_node()
+    with pytest.raises(ValueError, match="capabilities"):
+        FleetRobotNode(5, context=ros_context,
+                       parameter_overrides=[Parameter("capabilities", value=[""])])
+
+
 @pytest.fixture(scope="module")
 def mixed_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("mixed")
