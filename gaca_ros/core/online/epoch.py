@@ -16,24 +16,36 @@ from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import replace
-from typing import TYPE_CHECKING, Any, Sequence
+from dataclasses import dataclass, replace
+from typing import Any, Sequence
 
 import numpy as np
 
 from gaca_ros.core.algorithms import descriptor, make_allocator
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, AllocatorFactory, readonly
 from gaca_ros.core.objective_moves import improve
-from gaca_ros.core.online.scenario import Task
+from gaca_ros.core.online.scenario import Point, Profile, Task
 from gaca_ros.core.schedule import greedy_routes, unassigned
 from gaca_ros.core.world import World, make_world, world_from_dict
 
-if TYPE_CHECKING:
-    from gaca_ros.core.online.robot import EpochKey, StartReport
-
+#: (number, proposer): the order in which epochs supersede each other.
+EpochKey = tuple[int, int]
 #: Reasons of ``core.schedule.unassigned`` that no allocation of the epoch's roster can
 #: change: reported as ``unassignable`` and left until the roster changes (a join).
 PERMANENT = ("no robot has", "unreachable", "deadline unreachable")
+
+
+@dataclass(frozen=True)
+class StartReport:
+    """A roster member's epoch start: where its new route begins and what it keeps, when
+    it is free there (``ready``, its clock) and what it can do (``profile``)."""
+
+    robot: int
+    start: Point
+    kept: tuple[str, ...]
+    done: tuple[str, ...]  # epoch tasks the reporter knew done or cancelled
+    ready: float = 0.0
+    profile: Profile = Profile()
 
 
 def plain_epoch(reports: Sequence[StartReport], tasks: Sequence[Task], objective: str) -> bool:

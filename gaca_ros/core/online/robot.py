@@ -24,15 +24,14 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, AllocatorFactory
-from gaca_ros.core.online.epoch import epoch_allocator, epoch_world, left_out
+from gaca_ros.core.online.epoch import (EpochKey, StartReport, epoch_allocator, epoch_world,
+                                        left_out)
 from gaca_ros.core.online.scenario import Point, Profile, Task
 from gaca_ros.core.refine import refine_route
 from gaca_ros.core.world import OBJECTIVES, World
 
 #: Every event an online robot emits (``drain_events``); ``fleet_event.v1`` lists the same.
 EVENT_KINDS = ("done", "started", "assigned", "epoch", "robot_lost", "silent", "unassignable")
-#: (number, proposer): the order in which epochs supersede each other.
-EpochKey = tuple[int, int]
 
 
 @dataclass(frozen=True)
@@ -88,19 +87,6 @@ class EpochSpec:
     @property
     def key(self) -> EpochKey:
         return (self.number, self.proposer)
-
-
-@dataclass(frozen=True)
-class StartReport:
-    """A roster member's epoch start: where its new route begins and what it keeps, when
-    it is free there (``ready``, its clock) and what it can do (``profile``)."""
-
-    robot: int
-    start: Point
-    kept: tuple[str, ...]
-    done: tuple[str, ...]  # epoch tasks the reporter knew done or cancelled
-    ready: float = 0.0
-    profile: Profile = Profile()
 
 
 #: Builds an epoch's world from (epoch key, start reports, free tasks, objective); lets an

@@ -1,22 +1,17 @@
 """Online scenarios: robots, tasks with release times, kills and joins (the file contract).
 
-A scenario file is one JSON object::
+A scenario file is one JSON object (docs/online.md has the full contract)::
 
     {"name": "s1", "speed": 1.0, "objective": "distance",
-     "robots": [{"id": 0, "start": [x, y]}, {"id": 1, "start": [x, y], "speed": 2.0,
-                 "capabilities": ["lift"], "capacity": 3}, ...],
-     "tasks":  [{"id": "t0", "position": [x, y], "release": 0.0}, {"id": "t1", ...,
-                 "requires": ["lift"], "duration": 4.0, "window": [5, 60], "priority": 2}],
-     "events": [{"time": 40.0, "kill": 3},
-                {"time": 60.0, "join": {"id": 6, "start": [x, y], "speed": 1.5}}]}
+     "robots": [{"id": 0, "start": [x, y], "speed": 2.0, "capabilities": ["lift"]}, ...],
+     "tasks":  [{"id": "t0", "position": [x, y], "release": 0.0, "duration": 4.0}, ...],
+     "events": [{"time": 40.0, "kill": 3}, {"time": 60.0, "join": {"id": 6, "start": [x, y]}}]}
 
-Only ``robots`` and ``tasks`` are required, unknown keys are ignored; the heterogeneous
-fields have the world contract's defaults (docs/heterogeneous.md; a robot's speed defaults
-to the scenario's ``speed``, windows are absolute scenario times). A static world file
-(``agents``/``tasks``, see ``core.world``) is accepted too: robot ``i`` starts at
-``agents[i]``, task ``t<j>`` is ``tasks[j]`` released at 0, no events. Validation is strict and
-every refusal names the scenario and the field, because the simulator, the ROS fleet mode and
-the feeder all trust a :class:`Scenario` once it exists.
+Only ``robots`` and ``tasks`` are required, unknown keys are ignored; the heterogeneous fields
+have the world contract's defaults (a robot's speed: the scenario's ``speed``; windows in
+absolute time). A static world file (``agents``/``tasks``) is accepted too: robot ``i``
+starts at ``agents[i]``, task ``t<j>`` is ``tasks[j]`` released at 0. Validation is strict and
+names the scenario and the field: the simulator, fleet mode and feeder trust a Scenario.
 """
 
 from __future__ import annotations
