@@ -244,3 +244,22 @@ def test_generated_hetero_scenarios_are_seeded_and_documented():
     assert {"lift", "cold"} <= held
     windowed = [t for t in a.tasks if math.isfinite(t.window[1])]
     assert windowed and all(t.release <= t.window[0] <= t.release + 30 for t in windowed)
+
+
+def test_the_schedule_allocator_keeps_a_feasible_previous_plan_when_it_is_better():
+    from gaca_ros.core.online.epoch import incumbent, schedule_allocator
+    from gaca_ros.core.schedule import allocation_key
+
+    reports = [StartReport(0, (0.0, 0.0), (), (), plan=("x", "gone", "y")),
+               StartReport(1, (10.0, 0.0), (), (), plan=("y", "z"),
+                           profile=Profile(1.0, frozenset({"lift"})))]
+    tasks = [Task(t, p, requires=frozenset({"lift"}) if t == "z" else frozenset())
+             for t, p in (("x", (1.0, 0.0)), ("y", (9.0, 0.0)), ("z", (11.0, 0.0)))]
+    assert incumbent(reports, ["x", "y", "z"]) == [[0, 1], [2]]  # 'y' once; 'gone' is done
+    world = epoch_world((1, 0), reports, tasks, "time")
+    fresh = [schedule_allocator(world, k).route() for k in range(2)]
+    again = epoch_world((2, 0), reports, tasks, "time")
+    warm = [schedule_allocator(again, k, incumbent(reports, ["x", "y", "z"])).route()
+            for k in range(2)]
+    assert allocation_problems(again, warm) == []
+    assert allocation_key(again, warm) <= allocation_key(world, fresh)

@@ -152,6 +152,8 @@ def _report_item(report: StartReport) -> dict[str, Any]:
                             "kept": list(report.kept), "done": list(report.done)}
     if report.ready:
         item["ready"] = float(report.ready)
+    if report.plan:
+        item["plan"] = list(report.plan)
     return {**item, **report.profile.fields()}
 
 
@@ -161,7 +163,8 @@ def _report_of(item: Mapping[str, Any]) -> StartReport:
     except WorldError as exc:
         raise CodecError("schema", str(exc)) from None
     return StartReport(item["robot"], _point(item["start"]), tuple(item["kept"]),
-                       tuple(item["done"]), float(item.get("ready", 0.0)), profile)
+                       tuple(item["done"]), float(item.get("ready", 0.0)), profile,
+                       tuple(item.get("plan", ())))
 
 
 def _state_ctx(data: Mapping[str, Any]) -> Any:

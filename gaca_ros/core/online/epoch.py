@@ -25,7 +25,7 @@ from gaca_ros.core.algorithms import descriptor, make_allocator
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, AllocatorFactory, readonly
 from gaca_ros.core.objective_moves import improve
 from gaca_ros.core.online.scenario import Point, Profile, Task
-from gaca_ros.core.schedule import greedy_routes, unassigned
+from gaca_ros.core.schedule import allocation_key, allocation_problems, greedy_routes, unassigned
 from gaca_ros.core.world import World, make_world, world_from_dict
 
 #: (number, proposer): the order in which epochs supersede each other.
@@ -46,6 +46,20 @@ class StartReport:
     done: tuple[str, ...]  # epoch tasks the reporter knew done or cancelled
     ready: float = 0.0
     profile: Profile = Profile()
+    #: The rest of its route when the epoch began (a heterogeneous fleet's warm start).
+    plan: tuple[str, ...] = ()
+
+
+def incumbent(reports: Sequence[StartReport], ids: Sequence[str]) -> list[list[int]]:
+    """The roster's previous plans as routes of the epoch's world (``ids``: its tasks in
+    order), each task once (the first plan holding it)."""
+    index = {task: j for j, task in enumerate(ids)}
+    seen: set[str] = set()
+    routes = []
+    for report in reports:
+        routes.append([index[t] for t in report.plan if t in index and t not in seen])
+        seen.update(report.plan)
+    return routes
 
 
 def plain_epoch(reports: Sequence[StartReport], tasks: Sequence[Task], objective: str) -> bool:
@@ -112,28 +126,38 @@ def hetero_aware(algorithm: str) -> bool:
 
 
 def epoch_allocator(algorithm: str, world: World, index: int, options: dict[str, Any],
-                    factory: AllocatorFactory | None = None) -> Allocator:
+                    factory: AllocatorFactory | None = None,
+                    plans: list[list[int]] | None = None) -> Allocator:
     """Robot ``index``'s allocator of an epoch: ``factory`` when given, else ``algorithm``
     of ``core.algorithms``, unless the world is heterogeneous and the algorithm does not
-    honour it: then every member computes the same :func:`schedule_allocator` solution."""
+    honour it: then every member computes the same :func:`schedule_allocator` solution
+    (``plans``: the roster's previous plans, :func:`incumbent`)."""
     if factory is not None:
         return factory(world, index, **options)
     if world.homogeneous or hetero_aware(algorithm):
         return make_allocator(algorithm, world, index, **options)
-    return schedule_allocator(world, index)
+    return schedule_allocator(world, index, plans)
 
 
 _SOLVED: weakref.WeakKeyDictionary[World, list[list[int]]] = weakref.WeakKeyDictionary()
 
 
-def schedule_allocator(world: World, agent_id: int) -> SolvedAllocator:
+def schedule_allocator(world: World, agent_id: int,
+                       plans: list[list[int]] | None = None) -> SolvedAllocator:
     """Cheapest feasible insertion by the objective, polished by the objective-priced moves
-    (``core.schedule.greedy_routes`` + ``core.objective_moves.improve``): deterministic, so
-    every member of the epoch computes the same routes, and nothing is negotiated. It
-    stands in for an algorithm whose descriptor does not say ``hetero`` (an in-process
-    fleet sharing one world solves it once)."""
+    (``core.schedule.greedy_routes`` + ``core.objective_moves.improve``), from scratch and,
+    with ``plans``, from the previous plans (kept when still feasible) with the new tasks
+    inserted; the better by ``core.schedule.allocation_key``. Deterministic, so every
+    member of the epoch computes the same routes, and nothing is negotiated. It stands in
+    for an algorithm whose descriptor does not say ``hetero`` (an in-process fleet sharing
+    one world solves it once)."""
     if world not in _SOLVED:
-        _SOLVED[world] = improve(world, greedy_routes(world))
+        best = improve(world, greedy_routes(world))
+        if plans and any(plans) and not allocation_problems(world, plans):
+            warm = improve(world, greedy_routes(world, plans))
+            if allocation_key(world, warm) < allocation_key(world, best):
+                best = warm
+        _SOLVED[world] = best
     return SolvedAllocator(world, agent_id, _SOLVED[world], "schedule")
 
 

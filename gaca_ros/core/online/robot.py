@@ -25,7 +25,7 @@ import numpy as np
 
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, AllocatorFactory
 from gaca_ros.core.online.epoch import (EpochKey, StartReport, epoch_allocator, epoch_world,
-                                        left_out)
+                                        incumbent, left_out)
 from gaca_ros.core.online.scenario import Point, Profile, Task
 from gaca_ros.core.refine import refine_route
 from gaca_ros.core.world import OBJECTIVES, World
@@ -475,12 +475,19 @@ class OnlineRobot:
             return
         self.phase = "gather"
         kept = self._route[:1] if self.settings.reallocate else list(self._route)
+        plan = tuple(self._route[len(kept):]) if self._shares_plan() else ()
         self._set_route(kept, now)
         start = self._tasks[kept[-1]].position if kept else self.position
         ready = self.expected_finishes(now)[kept[-1]] if kept else now
         gone = tuple(t for t in spec.tasks if t in self._done or t in self._cancelled)
         self._reports[self.robot_id] = StartReport(self.robot_id, start, tuple(kept), gone,
-                                                   ready, self.profile)
+                                                   ready, self.profile, plan)
+
+    def _shares_plan(self) -> bool:
+        """Whether its start report carries its plan: in a heterogeneous fleet only (a paper
+        fleet's messages stay as they were)."""
+        return (self.settings.objective != "distance" or self.profile != Profile(
+            self.profile.speed) or not all(self._tasks[t].plain for t in self._route))
 
     def _start_allocation(self, now: float) -> None:
         assert self.spec is not None
@@ -497,7 +504,8 @@ class OnlineRobot:
         self._allocator_world = world
         index = self.spec.roster.index(self.robot_id)
         self._allocator = epoch_allocator(self.algorithm, world, index, self.options,
-                                          self._allocator_factory)
+                                          self._allocator_factory,
+                                          incumbent(reports, self._epoch_ids))
         if not world.homogeneous:
             self._left_out(world, now)
         self._cpu += time.process_time() - started
