@@ -263,3 +263,43 @@ def test_the_schedule_allocator_keeps_a_feasible_previous_plan_when_it_is_better
             for k in range(2)]
     assert allocation_problems(again, warm) == []
     assert allocation_key(again, warm) <= allocation_key(world, fresh)
+
+
+# ------------------------------------------------------------------------- wire
+
+def test_task_fields_profiles_plans_and_finishes_cross_the_wire():
+    from gaca_ros.wire import fleet as wire
+
+    task = Task("w", (1.0, 2.0), requires=frozenset({"lift"}), duration=3.0,
+                window=(4.0, math.inf), priority=2.0)
+    (back,) = wire.decode_tasks(wire.encode_tasks([task]), now=7.0)
+    assert back == Task("w", (1.0, 2.0), 7.0, task.requires, 3.0, task.window, 2.0)
+    robot = OnlineRobot(3, (0.0, 0.0), profile=Profile(2.0, frozenset({"lift"}), 4))
+    robot.task_released(task, 0.0)
+    for k in range(4):
+        state = robot.tick(0.05 * k)
+        robot.receive([state], 0.05 * k)
+    assert robot.spec is not None  # alone, it proposed an epoch
+    decoded = wire.decode_state(wire.encode_state(state))
+    assert decoded.knowledge.tasks["w"] == task
+    assert decoded.reports == state.reports and decoded.reports[3].profile == robot.profile
+    report = StartReport(1, (0.0, 0.0), ("k",), (), 5.5, Profile(0.5), ("a", "b"))
+    assert wire._report_of(wire._report_item(report)) == report
+    status = wire.TaskStatus("w", "active", 3, 2, 1.0, 3, expected_finish=9.5)
+    assert wire.decode_status(wire.encode_status(status)) == status
+    old = '{"kind": "task_status", "v": 1, "id": "w", "status": "done", "robot": 3, ' \
+          '"epoch": null, "time": 2.0, "by": 3}'
+    assert wire.decode_status(old).finish is None  # a message without them is still valid
+
+
+@pytest.mark.parametrize("item, field", [
+    ({"window": [5, 2]}, "window"), ({"window": [None, 2]}, "window[0]"),
+    ({"duration": -1}, "duration"), ({"requires": [""]}, "requires")])
+def test_bad_task_fields_on_the_wire_are_refused(item, field):
+    from gaca_ros.wire import fleet as wire
+    from gaca_ros.wire.codec import CodecError
+
+    text = json.dumps({"kind": "task", "v": 1,
+                       "tasks": [{"id": "a", "position": [0, 0], **item}]})
+    with pytest.raises(CodecError, match=field.replace("[", r"\[").replace("]", r"\]")):
+        wire.decode_tasks(text, now=0.0)
