@@ -19,4 +19,6 @@
     capabilities: []
     capacity: 0
     max_message_bytes: 8388608
+    map: ''
+    inflation_radius: 0.0
     keystore: ''

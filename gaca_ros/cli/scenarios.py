@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from gaca_ros.cli import UsageError
+from gaca_ros.core.maps import MapError
 from gaca_ros.core.online.generate import DEFAULT_HORIZON, hetero_scenario, random_scenario
 from gaca_ros.core.online.scenario import dump_scenarios
 from gaca_ros.core.world import OBJECTIVES
@@ -42,6 +43,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="with --hetero: every scenario's objective (default: distance, time, "
                    "makespan in turn by index)")
     p.add_argument("--seed", type=int, default=0, help="base seed (default: 0)")
+    p.add_argument("--map", type=Path, default=None, metavar="M.yaml",
+                   help="place starts, tasks and joins in free space of this Nav2 map "
+                   "(named relative to the output)")
+    p.add_argument("--inflation-radius", type=float, default=0.0, metavar="R",
+                   help="with --map: free cells within R m of an obstacle block (default: 0)")
     p.add_argument("-o", "--out", type=Path, default=None,
                    help="output directory, one NAME.json per scenario (default: stdout, "
                    "one scenario only)")
@@ -55,18 +61,24 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--faulty must be between 0 and --count")
     if args.objective is not None and not args.hetero:
         raise UsageError("--objective needs --hetero")
+    if args.inflation_radius and args.map is None:
+        raise UsageError("--inflation-radius needs --map")
     extra = {"objective": args.objective} if args.hetero else {}
     make = hetero_scenario if args.hetero else random_scenario
-    scenarios = [make(n, seed=args.seed, index=k,  # type: ignore[operator]
-                      tasks_per_robot=tuple(args.tasks_per_robot),
-                      first_share=args.first_share, horizon=args.horizon,
-                      kills=args.kills if k < args.faulty else 0,
-                      joins=args.joins if k < args.faulty else 0, speed=args.speed, **extra)
-                 for n in args.robots for k in range(args.count)]
+    try:
+        scenarios = [make(n, seed=args.seed, index=k,  # type: ignore[operator]
+                          tasks_per_robot=tuple(args.tasks_per_robot),
+                          first_share=args.first_share, horizon=args.horizon,
+                          kills=args.kills if k < args.faulty else 0,
+                          joins=args.joins if k < args.faulty else 0, speed=args.speed,
+                          map_file=args.map, inflation_radius=args.inflation_radius, **extra)
+                     for n in args.robots for k in range(args.count)]
+    except MapError as exc:
+        raise UsageError(str(exc)) from None
     if args.out is None:
         if len(scenarios) != 1:
             raise UsageError(f"{len(scenarios)} scenarios need --out DIR (one file each)")
-        sys.stdout.write(dump_scenarios(scenarios))
+        sys.stdout.write(dump_scenarios(scenarios, map_base=Path.cwd()))
         return 0
     paths = [args.out / f"{s.name}.json" for s in scenarios]
     existing = [p for p in paths if p.exists()]
@@ -75,6 +87,6 @@ def run(args: argparse.Namespace) -> int:
                          f"({len(existing)} file(s) in all)")
     args.out.mkdir(parents=True, exist_ok=True)
     for scenario, path in zip(scenarios, paths):
-        path.write_text(dump_scenarios([scenario]), encoding="utf-8")
+        path.write_text(dump_scenarios([scenario], map_base=args.out), encoding="utf-8")
     print(f"wrote {len(paths)} scenarios to {args.out}", file=sys.stderr)
     return 0

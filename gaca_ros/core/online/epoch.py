@@ -26,7 +26,8 @@ from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, Allocator
 from gaca_ros.core.objective_moves import improve
 from gaca_ros.core.online.scenario import Point, Profile, Task
 from gaca_ros.core.schedule import allocation_key, allocation_problems, greedy_routes, unassigned
-from gaca_ros.core.world import World, make_world, world_from_dict
+from gaca_ros.core.maps import CostModel, EuclideanCosts
+from gaca_ros.core.world import World, costed_world, world_from_dict
 
 #: (number, proposer): the order in which epochs supersede each other.
 EpochKey = tuple[int, int]
@@ -70,26 +71,29 @@ def plain_epoch(reports: Sequence[StartReport], tasks: Sequence[Task], objective
 
 
 def epoch_world(key: EpochKey, reports: Sequence[StartReport], tasks: Sequence[Task],
-                objective: str = "distance") -> World:
+                objective: str = "distance", costs: CostModel | None = None) -> World:
     """The world of epoch ``key``: robots in roster order at their reported starts, the
-    epoch's free tasks in its order (see the module docstring)."""
+    epoch's free tasks in its order, distances ``costs``' (straight lines, or a map's; see
+    the module docstring)."""
+    costs = costs or EuclideanCosts()
     name = f"epoch-{key[0]}"
     starts = [r.start for r in reports]
     if plain_epoch(reports, tasks, objective):
-        return make_world(starts, [t.position for t in tasks], name=name)
+        return costed_world(costs, starts, [t.position for t in tasks], name=name)
     t0 = min(r.ready for r in reports)
     agents = [{"position": list(r.start), "speed": r.profile.speed,
                "capabilities": sorted(r.profile.capabilities)} for r in reports]
     data: dict[str, Any] = {"name": name, "objective": objective, "agents": agents,
                             "tasks": [_relative(t, t0) for t in tasks]}
     timed = objective != "distance" or any(math.isfinite(t.window[1]) for t in tasks)
-    if timed and tasks:
-        points = np.array([*starts, *(t.position for t in tasks)], dtype=float)
-        diff = points[:, None, :] - points[None, len(reports):, :]
-        table = np.sqrt((diff ** 2).sum(axis=-1))
-        late = np.array([(r.ready - t0) * r.profile.speed for r in reports])
-        table[:len(reports)] += late[:, None]
-        data["costs"] = table.tolist()
+    if tasks and (timed or costs.kind != "euclidean"):
+        to_tasks, between = costs.matrices(np.asarray(starts, dtype=float).reshape(-1, 2),
+                                           np.array([t.position for t in tasks], dtype=float))
+        table = np.vstack([to_tasks, between])
+        if timed:
+            late = np.array([(r.ready - t0) * r.profile.speed for r in reports])
+            table[:len(reports)] += late[:, None]
+        data["costs"] = table
     world = world_from_dict(data)
     # room: what each robot may take besides the tasks it keeps (0: full, online only)
     room = tuple(None if r.profile.capacity is None else max(0, r.profile.capacity - len(r.kept))

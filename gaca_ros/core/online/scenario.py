@@ -7,22 +7,25 @@ A scenario file is one JSON object (docs/online.md has the full contract)::
      "tasks":  [{"id": "t0", "position": [x, y], "release": 0.0, "duration": 4.0}, ...],
      "events": [{"time": 40.0, "kill": 3}, {"time": 60.0, "join": {"id": 6, "start": [x, y]}}]}
 
-Only ``robots`` and ``tasks`` are required, unknown keys are ignored; the heterogeneous fields
-have the world contract's defaults (a robot's speed: the scenario's ``speed``; windows in
-absolute time). A static world file (``agents``/``tasks``) is accepted too: robot ``i``
-starts at ``agents[i]``, task ``t<j>`` is ``tasks[j]`` released at 0. Validation is strict and
-names the scenario and the field: the simulator, fleet mode and feeder trust a Scenario.
+Only ``robots`` and ``tasks`` are required, unknown keys ignored; ``map``/``inflation_radius``
+(docs/maps.md) are optional, the heterogeneous fields default as in the world contract (speed:
+the scenario's ``speed``; windows in absolute time). A static world file is accepted too (robot
+``i`` at ``agents[i]``, task ``t<j>`` = ``tasks[j]`` released at 0). Validation is strict and
+names the scenario and the field: the simulator, fleet mode and the feeder trust a Scenario.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+import os
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from gaca_ros.core.world import (OBJECTIVES, WorldError, agent_fields, task_fields,
+import numpy as np
+
+from gaca_ros.core.world import (OBJECTIVES, MapSource, WorldError, agent_fields, task_fields,
                                  world_from_dict)
 
 Point = tuple[float, float]
@@ -130,6 +133,7 @@ class Scenario:
     _extra: dict[str, Any] = field(default_factory=dict, repr=False)
     objective: str = "distance"
     profiles: Mapping[int, Profile] = field(default_factory=dict)
+    map: MapSource | None = None
 
     @property
     def task_by_id(self) -> dict[str, Task]:
@@ -146,8 +150,18 @@ class Scenario:
         return (self.objective == "distance" and all(t.plain for t in self.tasks)
                 and all(p == Profile(self.speed) for p in self.profiles.values()))
 
-    def to_dict(self) -> dict[str, Any]:
-        """The JSON form; round-trips through :func:`scenario_from_dict`."""
+    def cost_model(self) -> Any:
+        """Distances, paths and drives: the map's grid (shared per map and radius), else
+        straight lines."""
+        from gaca_ros.core.maps import EuclideanCosts, map_cost_model
+
+        if self.map is None:
+            return EuclideanCosts()
+        return map_cost_model(self.map.file, self.map.inflation_radius)
+
+    def to_dict(self, *, map_base: str | Path | None = None) -> dict[str, Any]:
+        """The JSON form; round-trips through :func:`scenario_from_dict`. A map is named by
+        its absolute path, or relative to ``map_base`` (the folder the JSON goes to)."""
         events: list[dict[str, Any]] = [{"time": k.time, "kill": k.robot} for k in self.kills]
         events += [{"time": j.time, "join": {"id": j.robot, "start": list(j.start),
                                              **self.profile(j.robot).fields(self.speed)}}
@@ -165,6 +179,11 @@ class Scenario:
             out["objective"] = self.objective
         if self.side is not None:
             out["side"] = self.side
+        if self.map is not None:
+            out["map"] = (self.map.file if map_base is None
+                          else os.path.relpath(self.map.file, Path(map_base).resolve()))
+            if self.map.inflation_radius:
+                out["inflation_radius"] = self.map.inflation_radius
         return out
 
 
@@ -230,9 +249,12 @@ def _task(raw: dict[str, Any], where: str, name: str) -> Task:
                 requires, duration, window, priority)
 
 
-def _from_world(data: dict[str, Any]) -> Scenario:
+def _from_world(data: dict[str, Any], base_dir: str | Path | None) -> Scenario:
+    if data.get("costs") is not None:
+        raise ScenarioError(f"world '{data.get('name', 'world-0')}': field 'costs' fits fixed "
+                            "points only; robots on the move need a 'map'")
     try:
-        world = world_from_dict(data)
+        world = world_from_dict(data, base_dir=base_dir)
     except WorldError as exc:
         raise ScenarioError(str(exc)) from None
     if world.agents.shape[1] != 2:
@@ -246,20 +268,49 @@ def _from_world(data: dict[str, Any]) -> Scenario:
     profiles = {i: Profile(float(world.speed[i]), world.capabilities[i], world.capacity[i])
                 for i in range(world.n_agents)}
     return Scenario(world.name, 1.0, robots, tasks, side=world.side,
-                    objective=world.objective, profiles=_non_default(profiles, 1.0))
+                    objective=world.objective, profiles=_non_default(profiles, 1.0),
+                    map=world.map)
 
 
 def _non_default(profiles: Mapping[int, Profile], speed: float) -> dict[int, Profile]:
     return {r: p for r, p in profiles.items() if p != Profile(speed)}
 
 
-def scenario_from_dict(data: Any, *, max_robots: int = 1000,
-                       max_tasks: int = 5000) -> Scenario:
-    """Validate one scenario object (or a static world object, see the module docstring)."""
+def _scenario_map(data: dict[str, Any], scenario: Scenario,
+                  base_dir: str | Path | None, where: str) -> MapSource | None:
+    """The scenario's map; every robot start, join and task must lie in its free space."""
+    from gaca_ros.core.maps import MapError, map_cost_model
+    from gaca_ros.core.maps.costs import map_fields
+
+    if data.get("costs") is not None:
+        raise ScenarioError(f"{where}: field 'costs' fits fixed points only; robots on the "
+                            "move need a 'map'")
+    try:
+        fields = map_fields(data, where)
+        if fields is None:
+            return None
+        source = MapSource(str((Path(base_dir or ".") / fields[0]).resolve()), fields[1])
+        model = map_cost_model(source.file, source.inflation_radius)
+        starts = [*scenario.robots, *((j.robot, j.start) for j in scenario.joins)]
+        model.nodes(np.array([p for _, p in starts]).reshape(-1, 2),
+                    [f"robot {r}" for r, _ in starts], "robots")
+        model.nodes(np.array([t.position for t in scenario.tasks]).reshape(-1, 2),
+                    [f"task {t.id}" for t in scenario.tasks], "tasks")
+    except MapError as exc:
+        message = str(exc)
+        raise ScenarioError(message if message.startswith(where) else f"{where}: {message}") \
+            from None
+    return source
+
+
+def scenario_from_dict(data: Any, *, max_robots: int = 1000, max_tasks: int = 5000,
+                       base_dir: str | Path | None = None) -> Scenario:
+    """Validate one scenario object (or a static world object, see the module docstring);
+    ``base_dir`` is the folder a ``map`` is relative to (default: the working directory)."""
     if not isinstance(data, dict):
         raise ScenarioError("scenario: must be a JSON object")
     if "agents" in data and "robots" not in data:
-        return _from_world(data)
+        return _from_world(data, base_dir)
     name = data.get("name", "scenario")
     if not isinstance(name, str):
         raise ScenarioError("scenario: field 'name' must be a string")
@@ -301,10 +352,13 @@ def scenario_from_dict(data: Any, *, max_robots: int = 1000,
         tasks.append(task)
     kills, joins = _events(_list(data, where, "events", required=False), where,
                            {r for r, _ in robots}, speed, profiles)
-    known = {"name", "speed", "robots", "tasks", "events", "side", "objective"}
-    return Scenario(name, speed, tuple(robots), tuple(tasks), kills, joins, side,
-                    {k: v for k, v in data.items() if k not in known}, objective,
-                    _non_default(profiles, speed))
+    known = {"name", "speed", "robots", "tasks", "events", "side", "objective", "map",
+             "inflation_radius"}
+    scenario = Scenario(name, speed, tuple(robots), tuple(tasks), kills, joins, side,
+                        {k: v for k, v in data.items() if k not in known}, objective,
+                        _non_default(profiles, speed))
+    where_map = _scenario_map(data, scenario, base_dir, where)
+    return scenario if where_map is None else replace(scenario, map=where_map)
 
 
 def _events(raw_events: list[Any], where: str, robots: set[int], speed: float,
@@ -347,7 +401,8 @@ def _events(raw_events: list[Any], where: str, robots: set[int], speed: float,
     return tuple(kills), tuple(joins)
 
 
-def scenario_from_json(text: str, *, source: str = "<input>") -> Scenario:
+def scenario_from_json(text: str, *, source: str = "<input>",
+                       base_dir: str | Path | None = None) -> Scenario:
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -358,7 +413,7 @@ def scenario_from_json(text: str, *, source: str = "<input>") -> Scenario:
             raise ScenarioError(f"{source}: holds {len(data)} worlds or scenarios; "
                                 "give one per file")
         data = data[0]
-    return scenario_from_dict(data)
+    return scenario_from_dict(data, base_dir=base_dir)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -368,11 +423,14 @@ def load_scenario(path: str | Path) -> Scenario:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"{path}: cannot read ({exc.strerror})") from None
-    return scenario_from_json(text, source=str(path))
+    return scenario_from_json(text, source=str(path), base_dir=path.parent)
 
 
-def dump_scenarios(scenarios: Sequence[Scenario]) -> str:
-    """One scenario as a JSON object, several as a list (one scenario per line)."""
-    if len(scenarios) == 1:
-        return json.dumps(scenarios[0].to_dict()) + "\n"
-    return "[\n" + ",\n".join(json.dumps(s.to_dict()) for s in scenarios) + "\n]\n"
+def dump_scenarios(scenarios: Sequence[Scenario], *,
+                   map_base: str | Path | None = None) -> str:
+    """One scenario as a JSON object, several as a list (one scenario per line); a map is
+    named relative to ``map_base`` when given (the folder the JSON goes to)."""
+    texts = [json.dumps(s.to_dict(map_base=map_base)) for s in scenarios]
+    if len(texts) == 1:
+        return texts[0] + "\n"
+    return "[\n" + ",\n".join(texts) + "\n]\n"

@@ -1,14 +1,14 @@
 """``fleet_sim``: the simulated fleet that stands in for Nav2 and the robots' bodies.
 
 Point robots drive, each at its own speed (the scenario's), along the routes their fleet
-robots publish (``/robot_<id>/gaca/route``), and hold at a task that takes time (its
-duration, a window not open yet: learnt from ``/fleet/tasks``) until the robot's route
-moves on; their poses go out on ``/robot_<id>/pose`` at ``pose_rate`` (and at once on every
-arrival at a route point), and ``/clock`` advances by ``time_scale`` simulated seconds per
-wall second, so every other node runs on ``use_sim_time``. A robot whose state has not been
-heard for ``stall_timeout`` holds still. The scenario starts once every initial robot has
-been heard and says on ``/diagnostics`` (its ``peers``) that it hears every other one, so
-the first epoch has the whole roster.
+robots publish (``/robot_<id>/gaca/route``; a leg that would cross an obstacle of the
+scenario's map, published on ``/map``, along its grid path) and hold at a task that takes time
+(learnt from ``/fleet/tasks``) until the robot's route moves on. Poses go out on
+``/robot_<id>/pose`` at ``pose_rate`` and at every arrival; ``/clock`` advances by
+``time_scale`` simulated seconds per wall second (every other node runs on ``use_sim_time``).
+A robot whose state has not been heard for ``stall_timeout`` holds still. The scenario
+starts once every initial robot has been heard and says on ``/diagnostics`` (its ``peers``)
+that it hears every other one, so the first epoch has the whole roster.
 
 More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.nodes.fleet_sim``.
 """
@@ -26,6 +26,7 @@ from typing import Any, Iterable
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
+from nav_msgs.msg import OccupancyGrid as GridMsg
 from nav_msgs.msg import Path
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -35,6 +36,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from std_msgs.msg import String
 
 from gaca_ros.wire.codec import CodecError
+from gaca_ros.core.maps import MapError
 from gaca_ros.core.online.scenario import Point, Scenario, Task, load_scenario
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos, startup
@@ -44,6 +46,7 @@ from gaca_ros.ros.protocol.motion import Body
 from gaca_ros.ros.protocol.status import NodeStatus, deaf_robots
 from gaca_ros.ros.nodes.poses import pose_stamped
 from gaca_ros.ros.nodes.fleet_robot import STATE_FLEET
+from gaca_ros.ros.nodes.maps import occupancy_msg
 from gaca_ros.ros.runtime import spin_until_shutdown as spin
 from gaca_ros.ros.runtime import start_process
 from gaca_ros.wire.fleet import decode_state, decode_tasks
@@ -124,6 +127,10 @@ class FleetSimNode(Node):
         self._process_of: dict[int, str] = {}
         self._clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, qos.sensor())
         self._start_pub = self.create_publisher(String, topics.SIM_START, qos.latched())
+        self.costs = self.scenario.cost_model()
+        if self.scenario.map is not None:
+            self._map_pub = self.create_publisher(GridMsg, topics.MAP, qos.latched())
+            self._map_pub.publish(occupancy_msg(self.costs.grid, _stamp(0.0)))
         for robot, _ in self.scenario.robots:
             self._wire_robot(robot)
         for robot in self._joins:
@@ -220,8 +227,19 @@ class FleetSimNode(Node):
             return
         heading = body.waypoints[:1]
         body.follow([(p.pose.position.x, p.pose.position.y) for p in msg.poses[1:]])
+        self._round_obstacles(body)
         if body.waypoints[:1] != heading:
             self._publish_pose(body)  # where it turns, so observed paths are exact
+
+    def _round_obstacles(self, body: Body) -> None:
+        """Legs that would cross an obstacle become their grid paths (straight lines stay
+        as they are without a map); a route leading off the map is not driven."""
+        try:
+            body.waypoints = self.costs.through([body.position, *body.waypoints])[1:]
+        except MapError as exc:
+            body.waypoints = []
+            self.get_logger().warning(f"robot {body.robot}: route refused ({exc}); holding",
+                                      throttle_duration_sec=5.0)
 
     def _on_control(self, msg: String) -> None:
         try:

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 Point = tuple[float, float]
+#: Waypoints reached that a stale route may still start with (corners of one leg, at most).
+REACHED_KEPT = 64
 
 
 @dataclass
@@ -27,22 +29,23 @@ class Body:
     speed: float
     waypoints: list[Point] = field(default_factory=list)
     distance: float = 0.0
-    reached: Point | None = None  # the last waypoint arrived at (see follow)
+    reached: list[Point] = field(default_factory=list)  # waypoints arrived at (see follow)
     #: Whether the body must hold at a waypoint it reaches (None: never).
     stops: Callable[[Point], bool] | None = field(default=None, repr=False, compare=False)
     holding: Point | None = None  # the waypoint it works at, until the route moves on
 
     def follow(self, route: Sequence[Point]) -> None:
-        """Drive the route's waypoints from now on. A route that still starts at the last
-        waypoint reached was sent before the robot saw that arrival: the body does not
-        turn back for it. The first route that does not start there forgets it."""
+        """Drive the route's waypoints from now on. A route that starts with the last
+        waypoints reached, in the order they were reached (a task, or the corners of a map
+        path up to it), was sent before the robot saw those arrivals: the body does not
+        turn back for them. The first route that does not start so forgets them."""
         points = [(float(x), float(y)) for x, y in route]
-        if points and points[0] == self.reached:
-            points = points[1:]
-        else:
-            self.reached = None
+        skip = next((k for k in range(min(len(points), len(self.reached)), 0, -1)
+                     if points[:k] == self.reached[-k:]), 0)
+        if not skip:
+            self.reached.clear()
             self.holding = None  # the robot moved on: the work there is done
-        self.waypoints = points
+        self.waypoints = points[skip:]
 
     def advance(self, seconds: float) -> list[Point]:
         """Drive for ``seconds``; the waypoints reached on the way, in order."""
@@ -60,7 +63,7 @@ class Body:
             budget -= gap
             self.distance += gap
             self.position = goal
-            self.reached = goal
+            self.reached = [*self.reached[-REACHED_KEPT + 1:], goal]
             self.waypoints.pop(0)
             arrived.append(goal)
             if self.stops is not None and self.stops(goal):
