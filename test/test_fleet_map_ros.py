@@ -109,6 +109,7 @@ def test_a_robot_on_the_map_topic_waits_for_a_map_and_routes_round_walls(ros_con
     from rclpy.parameter import Parameter
 
     from gaca_ros.core.maps import make_grid
+    from gaca_ros.core.online.epoch import StartReport
     from gaca_ros.core.online.scenario import Task
     from gaca_ros.ros.nodes.fleet_robot import FleetRobotNode
     from gaca_ros.ros.nodes.maps import occupancy_msg
@@ -133,7 +134,8 @@ def test_a_robot_on_the_map_topic_waits_for_a_map_and_routes_round_walls(ros_con
         node._input("tasks", [Task("in-wall", (2.5, 0.5)), Task("beyond", (4.5, 0.5))])
         assert node.dropped == {"map": 1, "blocked": 1}  # no robot could ever get there
         assert set(node.robot.announce(node._now()).knowledge.tasks) == {"beyond"}
-        world = node._epoch_world((1, 0), [(0.5, 0.5)], [(4.5, 0.5)])
+        here, beyond = [StartReport(0, (0.5, 0.5), (), ())], [Task("beyond", (4.5, 0.5))]
+        world = node._epoch_world((1, 0), here, beyond, "distance")
         assert world.agent_dist[0, 0] == pytest.approx(6 + 2 * 2 ** 0.5)  # via the top row
         route = node._drivable([(0.5, 0.5), (4.5, 0.5)])
         assert len(route) > 2 and all(node.costs.clear(a, b) for a, b in zip(route,
@@ -141,7 +143,7 @@ def test_a_robot_on_the_map_topic_waits_for_a_map_and_routes_round_walls(ros_con
         # a new map (the wall taken down) costs the next epoch
         node._on_map(occupancy_msg(make_grid(np.zeros((4, 5), dtype=int), 1.0),
                                    node.get_clock().now().to_msg()))
-        assert node._epoch_world((2, 0), [(0.5, 0.5)], [(4.5, 0.5)]).agent_dist[0, 0] == 4.0
+        assert node._epoch_world((2, 0), here, beyond, "distance").agent_dist[0, 0] == 4.0
         assert node._drivable([(0.5, 0.5), (4.5, 0.5)]) == [(0.5, 0.5), (4.5, 0.5)]
     finally:
         node.destroy_node()
