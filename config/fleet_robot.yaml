@@ -18,6 +18,8 @@
     speed: 1.0
     capabilities: []
     capacity: 0
+    delivery: at_most_once
+    fleet_size: 0
     max_message_bytes: 8388608
     map: ''
     inflation_radius: 0.0

@@ -115,7 +115,8 @@ def test_a_robot_on_the_map_topic_waits_for_a_map_and_routes_round_walls(ros_con
     from gaca_ros.ros.nodes.maps import occupancy_msg
 
     node = FleetRobotNode(0, context=ros_context, parameter_overrides=[
-        Parameter("map", value="topic"), Parameter("inflation_radius", value=0.0)])
+        Parameter("map", value="topic"), Parameter("inflation_radius", value=0.0),
+        Parameter("fleet_size", value=1)])  # at most once (the default) needs the fleet's
     try:
         pose = PoseStamped()
         pose.pose.position.x, pose.pose.position.y = 0.5, 0.5

@@ -57,13 +57,16 @@ def test_fleet_robot_declares_its_table(ros_context):
     from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT
     from gaca_ros.ros.nodes.fleet_robot import FleetRobotNode
 
-    node = FleetRobotNode(7, context=ros_context)
+    with pytest.raises(ValueError, match="fleet_size"):  # at most once needs the quorum
+        FleetRobotNode(7, context=ros_context)
+    node = FleetRobotNode(7, context=ros_context,
+                          parameter_overrides=[Parameter("fleet_size", value=8)])
     try:
         names = {n for n in node.list_parameters([], 0).names
                  if n not in ("use_sim_time", "start_type_description_service")}
         assert names == {p.name for p in FLEET_ROBOT}
         values = {n: node.get_parameter_or(n, Parameter(n, value=[])).value for n in names}
-        expected = {**params.defaults(FLEET_ROBOT), "robot_id": 7}
+        expected = {**params.defaults(FLEET_ROBOT), "robot_id": 7, "fleet_size": 8}
         assert {n: list(v) if not isinstance(v, (bool, int, float, str)) else v
                 for n, v in values.items()} == expected
         assert node.get_namespace() == "/robot_7" and node.robot is None  # no pose yet
@@ -92,7 +95,7 @@ def test_a_signed_fleet_robot_takes_only_sealed_states_and_signed_tasks(ros_cont
 
     keys = Keystore.load(create_keystore(tmp_path / "keys", robots=3))
     node = FleetRobotNode(0, context=ros_context, parameter_overrides=[
-        Parameter("keystore", value=str(keys.directory))])
+        Parameter("keystore", value=str(keys.directory)), Parameter("fleet_size", value=3)])
     sent: list[str] = []
     node._state_pub.publish = lambda msg: sent.append(msg.data)
     try:
@@ -121,13 +124,71 @@ def test_a_signed_fleet_robot_takes_only_sealed_states_and_signed_tasks(ros_cont
         assert node.dropped == {"unauthenticated": 6}
     finally:
         node.destroy_node()
-    insecure = FleetRobotNode(1, context=ros_context)  # no keystore: goal poses are tasks
+    insecure = FleetRobotNode(1, context=ros_context,  # no keystore: goal poses are tasks
+                              parameter_overrides=[Parameter("fleet_size", value=3)])
     try:
         insecure._on_pose(pose)
         insecure._on_goal(pose)
         assert insecure.robot.task(goal_task_id(pose)) is not None and not insecure.dropped
     finally:
         insecure.destroy_node()
+
+
+def test_a_fleet_robot_without_keys_drops_a_flood_under_one_id_and_says_so(ros_context):
+    """Before: without a keystore a fleet robot took every forged state a flood sent under
+    robot 2's id, spent its time on them and said nothing (the drop counter and the flood
+    warning were the experiment robot's only). Now it takes no more states per claimed
+    sender than an honest robot sends, counts the rest as ``rate`` drops (its status) and
+    says it is flooded."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+
+    from gaca_ros.core.online.robot import OnlineRobot
+    from gaca_ros.ros.nodes.fleet_robot import FleetRobotNode
+    from gaca_ros.wire import fleet as wire
+
+    class Spy:
+        def __init__(self, inner: Any) -> None:
+            self.inner, self.lines = inner, []
+
+        def warning(self, text: str, **_: Any) -> None:
+            self.lines.append(text)
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(self.inner, name)
+
+    node = FleetRobotNode(0, context=ros_context,
+                          parameter_overrides=[Parameter("fleet_size", value=3)])
+    spy = Spy(node.get_logger())
+    node.get_logger = lambda: spy
+    try:
+        pose = PoseStamped()
+        pose.header.frame_id = "map"
+        node._on_pose(pose)
+        forged = wire.encode_state(OnlineRobot(2, (1.0, 1.0)).tick(0.0))
+        for _ in range(1000):
+            node._on_state(String(data=forged))
+        status = node.status()
+        assert status.dropped["rate"] >= 1000 - 3 * 160  # 160 a second are taken
+        assert any("flooded" in line for line in spy.lines)
+        rounds = node.robot.rounds
+        node._tick(node._now())
+        assert node.robot.rounds == rounds + 1  # it keeps running
+    finally:
+        node.destroy_node()
+
+
+def test_a_sender_budget_takes_an_honest_robot_s_pace_and_refuses_a_flood():
+    from gaca_ros.ros.protocol.rejects import SenderBudget
+
+    budget = SenderBudget(per_second=160)
+    honest = [budget.admit(1, k * 0.05) for k in range(200)]  # one state a round, 10 s
+    assert all(honest)
+    flood = [budget.admit(2, 3.0 + k * 1e-4) for k in range(1000)]  # 1000 in 0.1 s
+    assert sum(flood) == 160 and budget.admit(2, 4.01)  # the next second takes again
+    with pytest.raises(ValueError, match="per_second"):
+        SenderBudget(0)
 
 
 STATIC = {"name": "static", "speed": 1.0,

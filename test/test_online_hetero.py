@@ -283,8 +283,9 @@ def test_task_fields_profiles_plans_and_finishes_cross_the_wire():
     decoded = wire.decode_state(wire.encode_state(state))
     assert decoded.knowledge.tasks["w"] == task
     assert decoded.reports == state.reports and decoded.reports[3].profile == robot.profile
-    report = StartReport(1, (0.0, 0.0), ("k",), (), 5.5, Profile(0.5), ("a", "b"))
-    assert wire._report_of(wire._report_item(report)) == report
+    report = StartReport(1, (0.0, 0.0), ("k",), (), ready=5.5, profile=Profile(0.5),
+                         plan=("a", "b"))
+    assert wire._decode_report(wire._encode_report(report)) == report
     status = wire.TaskStatus("w", "active", 3, 2, 1.0, 3, expected_finish=9.5)
     assert wire.decode_status(wire.encode_status(status)) == status
     old = '{"kind": "task_status", "v": 1, "id": "w", "status": "done", "robot": 3, ' \

@@ -18,6 +18,7 @@ import numpy as np
 
 from gaca_ros.wire.codec import DEFAULT_MAX_BYTES, CodecError, default_codec
 from gaca_ros.core.interface import AgentState
+from gaca_ros.core.online.delivery import Seen, Vouch
 from gaca_ros.core.online.robot import EpochSpec, Knowledge, RobotState, StartReport
 from gaca_ros.core.online.scenario import Profile, Task
 from gaca_ros.core.world import WorldError, agent_fields, task_fields
@@ -138,33 +139,43 @@ def encode_state(state: RobotState) -> str:
             "number": spec.number, "proposer": spec.proposer, "tasks": list(spec.tasks),
             "roster": list(spec.roster)},
         "effective": None if state.effective is None else list(state.effective),
-        "reports": [_report_item(r) for r in state.reports.values()],
+        "reports": [_encode_report(r) for r in state.reports.values()],
         "alloc": None if alloc is None else {
             "algorithm": alloc.algorithm, "sender": int(alloc.sender), "step": int(alloc.step),
             "z": alloc.z, "y": alloc.y, "s": alloc.s, "o": alloc.o, "done": bool(alloc.done),
             "payload": alloc.payload}}
+    if state.vouch is not None:
+        data["vouch"] = {"doing": state.vouch.doing,
+                         "heard": [{"robot": int(robot), "time": float(time)}
+                                   for robot, time in sorted(state.vouch.heard.items())]}
     codec = default_codec()
     return codec.encode_kind("fleet_state", data, _state_ctx(data))
 
 
-def _report_item(report: StartReport) -> dict[str, Any]:
-    item: dict[str, Any] = {"robot": report.robot, "start": list(_point(report.start)),
-                            "kept": list(report.kept), "done": list(report.done)}
-    if report.ready:
-        item["ready"] = float(report.ready)
+def _encode_report(report: StartReport) -> dict[str, Any]:
+    out: dict[str, Any] = {"robot": report.robot, "start": list(_point(report.start)),
+                           "kept": list(report.kept), "done": list(report.done)}
+    if report.seen or report.voids:  # at most once only
+        out["seen"] = [{"robot": int(robot), "time": float(seen.time), "doing": seen.doing}
+                       for robot, seen in sorted(report.seen.items())]
+        out["voids"] = [int(robot) for robot in report.voids]
+    if report.ready:  # a heterogeneous fleet's
+        out["ready"] = float(report.ready)
     if report.plan:
-        item["plan"] = list(report.plan)
-    return {**item, **report.profile.fields()}
+        out["plan"] = list(report.plan)
+    return {**out, **report.profile.fields()}
 
 
-def _report_of(item: Mapping[str, Any]) -> StartReport:
+def _decode_report(r: Mapping[str, Any]) -> StartReport:
+    seen = {item["robot"]: Seen(float(item["time"]), item["doing"])
+            for item in r.get("seen", ())}
     try:
-        profile = Profile(*agent_fields(dict(item), "report", f"robot {item['robot']}"))
+        profile = Profile(*agent_fields(dict(r), "report", f"robot {r['robot']}"))
     except WorldError as exc:
         raise CodecError("schema", str(exc)) from None
-    return StartReport(item["robot"], _point(item["start"]), tuple(item["kept"]),
-                       tuple(item["done"]), float(item.get("ready", 0.0)), profile,
-                       tuple(item.get("plan", ())))
+    return StartReport(r["robot"], _point(r["start"]), tuple(r["kept"]), tuple(r["done"]),
+                       MappingProxyType(seen), tuple(int(v) for v in r.get("voids", ())),
+                       float(r.get("ready", 0.0)), profile, tuple(r.get("plan", ())))
 
 
 def _state_ctx(data: Mapping[str, Any]) -> Any:
@@ -198,12 +209,15 @@ def decode_state(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> Ro
     e = d["epoch"]
     spec = None if e is None else EpochSpec(
         e["number"], e["proposer"], tuple(e["tasks"]), tuple(int(r) for r in e["roster"]))
-    reports = {r["robot"]: _report_of(r) for r in d["reports"]}
+    reports = {r["robot"]: _decode_report(r) for r in d["reports"]}
     a = d["alloc"]
     alloc = None if a is None else AgentState(
         algorithm=a["algorithm"], sender=a["sender"], step=a["step"], z=a["z"], y=a["y"],
         s=a["s"], o=a["o"], done=a["done"], payload=a["payload"])
     effective = None if d["effective"] is None else (int(d["effective"][0]),
                                                      int(d["effective"][1]))
+    v = d.get("vouch")
+    vouch = None if v is None else Vouch(v["doing"], MappingProxyType(
+        {item["robot"]: float(item["time"]) for item in v["heard"]}))
     return RobotState(d["sender"], float(d["time"]), _point(d["position"]), tuple(d["route"]),
-                      knowledge, spec, effective, MappingProxyType(reports), alloc)
+                      knowledge, spec, effective, MappingProxyType(reports), alloc, vouch)

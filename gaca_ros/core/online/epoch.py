@@ -16,14 +16,15 @@ from __future__ import annotations
 
 import math
 import weakref
-from dataclasses import dataclass, replace
-from typing import Any, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
 from gaca_ros.core.algorithms import descriptor, make_allocator
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, AllocatorFactory, readonly
 from gaca_ros.core.objective_moves import improve
+from gaca_ros.core.online.delivery import Seen
 from gaca_ros.core.online.scenario import Point, Profile, Task
 from gaca_ros.core.schedule import allocation_key, allocation_problems, greedy_routes, unassigned
 from gaca_ros.core.maps import CostModel, EuclideanCosts
@@ -45,10 +46,17 @@ class StartReport:
     start: Point
     kept: tuple[str, ...]
     done: tuple[str, ...]  # epoch tasks the reporter knew done or cancelled
+    seen: Mapping[int, Seen] = field(default_factory=dict)  # at most once only
+    voids: tuple[int, ...] = ()  # at most once only
     ready: float = 0.0
     profile: Profile = Profile()
     #: The rest of its route when the epoch began (a heterogeneous fleet's warm start).
     plan: tuple[str, ...] = ()
+
+    @property
+    def world_key(self) -> tuple[Any, ...]:
+        """What of the report the epoch's world depends on (hashable: ``seen`` is not)."""
+        return (self.robot, self.start, self.kept, self.ready, self.profile, self.plan)
 
 
 def incumbent(reports: Sequence[StartReport], ids: Sequence[str]) -> list[list[int]]:

@@ -1,6 +1,7 @@
 """The robot in fleet mode: a thin adapter around one :class:`OnlineRobot`.
 
-``ros2 run gaca_ros fleet_robot --ros-args -r __ns:=/robot_3 -p robot_id:=3``.
+``ros2 run gaca_ros fleet_robot --ros-args -r __ns:=/robot_3 -p robot_id:=3 -p
+fleet_size:=6`` (the robots of the whole fleet: at most once counts a quorum of them).
 Following Nav2's multi-robot convention the robot lives in its namespace and uses relative
 names for its own topics (``pose`` in; ``gaca/route``, ``gaca/next_goal``, ``gaca/markers``
 out, frame ``map``) and the absolute fleet-wide topics of :mod:`gaca_ros.ros.protocol.topics` for
@@ -18,6 +19,7 @@ YAML, or ``topic``: the grid on ``/map``, awaited) epochs and routes go through 
 from __future__ import annotations
 
 import math
+import time
 from collections import Counter, deque
 from functools import lru_cache
 from typing import Any, Sequence
@@ -34,6 +36,7 @@ from visualization_msgs.msg import MarkerArray
 
 from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.maps import CostModel, EuclideanCosts, GridCosts, MapError, map_cost_model
+from gaca_ros.core.online.delivery import waiting_line
 from gaca_ros.core.online.epoch import EpochKey, StartReport, epoch_world
 from gaca_ros.core.online.robot import OnlineRobot, OnlineSettings, RobotState
 from gaca_ros.core.world import World
@@ -49,7 +52,7 @@ from gaca_ros.ros.nodes.diagnostics import publish_status
 from gaca_ros.ros.nodes.maps import grid_of
 from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.ros.runtime import spin_until_shutdown, start_process
-from gaca_ros.ros.protocol.rejects import warn_if_insecure
+from gaca_ros.ros.protocol.rejects import FloodMeter, SenderBudget, warn_if_insecure
 from gaca_ros.wire.trust import Trust, TrustError, robot_identity
 
 #: Fleet size the state topic's history is sized for (``qos.state``: four states per
@@ -63,6 +66,9 @@ ECHO_MEMORY = 16
 #: Seconds of ROS time between two publications of an unchanged route (its first pose,
 #: the robot's, moves).
 PATH_PERIOD = 1.0
+#: States a robot takes per claimed sender and round time (honest: one a round, one per task
+#: done, and a backlog a stalled receiver takes at once; the history holds 4 per robot).
+STATES_PER_ROUND = 8
 #: Event kind -> task status it announces.
 _STATUS_OF = {"assigned": "assigned", "started": "active", "done": "done"}
 
@@ -103,7 +109,12 @@ class FleetRobotNode(Node):
                                        heartbeat=p.heartbeat,
                                        discovery_rounds=p.discovery_rounds,
                                        tolerance=p.goal_tolerance, reallocate=p.reallocate,
-                                       objective=p.objective)
+                                       objective=p.objective, delivery=p.delivery,
+                                       fleet_size=p.fleet_size)
+        if p.delivery == "at_most_once" and p.fleet_size < 1:
+            raise ValueError("fleet_size: set it to the robots of the fleet (delivery "
+                             "at_most_once counts a quorum of them), or delivery to "
+                             "at_least_once")
         self.profile = robot_profile(p.speed, p.capabilities, p.capacity)
         pose_type, self._read_pose = pose_reader(p.pose_type)
         self.robot: OnlineRobot | None = None  # created at the first pose
@@ -118,6 +129,8 @@ class FleetRobotNode(Node):
         self._shown_at = -math.inf
         self._goal_shown: tuple[float, float] | None | bool = False
         self.dropped: Counter[str] = Counter()
+        self._flood = FloodMeter()
+        self._budget = SenderBudget(STATES_PER_ROUND / p.round_time)
         self.sent = 0
         self.received = 0
         #: what epochs are costed with and routes drawn on (None: waiting for /map)
@@ -205,9 +218,10 @@ class FleetRobotNode(Node):
 
     def _pose(self, point: tuple[float, float], now: float) -> None:
         assert self.robot is not None
-        before = len(self.robot.route())
+        before = (len(self.robot.route()), self.robot.holding)
         self.robot.pose(point, now)
-        if len(self.robot.route()) != before:  # a task done: told at once, between rounds
+        if (len(self.robot.route()), self.robot.holding) != before:
+            # a task done, or reached and waiting for a quorum: told at once, between rounds
             self._publish(self.robot.announce(now))
         self._after(now)
 
@@ -280,6 +294,9 @@ class FleetRobotNode(Node):
             return
         if self.robot is None:
             return  # not in the fleet yet: the first states after the first pose will do
+        if not self._budget.admit(state.sender, self._now()):
+            self._drop("rate")  # faster than any honest robot: a forger under its id
+            return
         self.gate.offer(state, self._now())
         self._step(self._now())  # a round may be complete: go on without a timer wait
 
@@ -366,6 +383,9 @@ class FleetRobotNode(Node):
                     f"robot {self.robot_id}: silent for {event['seconds']:.1f} s of ROS time, "
                     "past the dropout timeout (stopped or hung): its tasks are someone else's "
                     "now; rejoining the fleet")
+            elif event["event"] == "waiting":
+                self.get_logger().warning(f"robot {self.robot_id}: {waiting_line(event)}",
+                                          throttle_duration_sec=LOG_THROTTLE)
             elif event["event"] == "robot_lost":
                 self.get_logger().warning(f"robot {self.robot_id}: robot {event['robot']} "
                                           "lost; its tasks go back to the fleet")
@@ -424,9 +444,15 @@ class FleetRobotNode(Node):
             finish))))
 
     def _reject(self, kind: str, exc: CodecError | TrustError) -> None:
-        self.dropped[exc.reason] += 1
+        self._drop(exc.reason)
         self.get_logger().warning(f"dropped a {kind} message ({exc})",
                                   throttle_duration_sec=LOG_THROTTLE)
+
+    def _drop(self, reason: str) -> None:
+        """Count a dropped message; a hundred in a few seconds: say the robot is flooded."""
+        self.dropped[reason] += 1
+        if (flooded := self._flood.dropped(reason, time.monotonic())) is not None:
+            self.get_logger().warning(f"robot {self.robot_id}: {flooded}")
 
 
 def requested_mode(args: Sequence[str] | None = None) -> tuple[str, list[int]]:

@@ -56,6 +56,12 @@ FLEET_ROBOT: tuple[Param, ...] = table("fleet_robot", {
                         "tasks whose requires it holds all of.", array_of=str),
     "capacity": Doc("Most tasks this robot holds at once, the one in progress included "
                     "(0: unlimited).", (0, INT_MAX)),
+    "delivery": Doc("at_most_once (a task is never done twice; under a partition a task may "
+                    "wait, its status saying why) or at_least_once (no task waits on a silent "
+                    "robot; a partition may have one done twice); the same on every robot "
+                    "(docs/delivery.md)."),
+    "fleet_size": Doc("Robots of the whole fleet, whose majority is at_most_once's quorum; "
+                      "required with at_most_once.", (0, INT_MAX)),
     "max_message_bytes": _LIMITS["max_message_bytes"],
     "map": Doc("Travel costs and routes: empty for straight lines; 'topic' for the "
                "nav_msgs/OccupancyGrid on /map (transient local, as Nav2's map_server "
