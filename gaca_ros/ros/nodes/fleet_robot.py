@@ -1,19 +1,18 @@
 """The robot in fleet mode: a thin adapter around one :class:`OnlineRobot`.
 
 ``ros2 run gaca_ros fleet_robot --ros-args -r __ns:=/robot_3 -p robot_id:=3 -p
-fleet_size:=6`` (the robots of the whole fleet: at most once counts a quorum of them).
-Following Nav2's multi-robot convention the robot lives in its namespace and uses relative
-names for its own topics (``pose`` in; ``gaca/route``, ``gaca/next_goal``, ``gaca/markers``
-out, frame ``map``) and the absolute fleet-wide topics of :mod:`gaca_ros.ros.protocol.topics` for
-what the fleet shares (tasks, cancels, RViz goals, states, task statuses, events). Time is
-the node's ROS clock, so ``use_sim_time`` runs the whole fleet on ``/clock``.
+fleet_size:=6`` (the whole fleet: at most once counts a quorum of it). Following Nav2's
+multi-robot convention the robot lives in its namespace and uses relative names for its own
+topics (``pose`` in; ``gaca/route``, ``gaca/next_goal``, ``gaca/markers`` out, frame ``map``)
+and absolute fleet-wide topics (:mod:`gaca_ros.ros.protocol.topics`) for what the fleet shares.
+Time is the node's ROS clock, so ``use_sim_time`` runs the whole fleet on ``/clock``.
 
 Until its first pose the robot says so (throttled) and sends nothing, so nobody counts it
 in a roster and it bids for nothing. Every rule (epochs, rosters, who keeps which task,
 when a task is done) lives in :class:`~gaca_ros.core.online.OnlineRobot`; this node turns
 messages into its inputs, paces its rounds (:class:`~.gate.RoundGate`) and publishes what
-it answers. A bad message is logged (throttled), counted and dropped. With a ``map`` (a
-YAML, or ``topic``: the grid on ``/map``, awaited) epochs and routes go through the building.
+it answers. A bad message is logged, counted and dropped. With a ``map`` (YAML, or ``topic``:
+``/map``, awaited) epochs and routes go through the building; docs/fleet_mode.md has the rest.
 """
 
 from __future__ import annotations
