@@ -56,7 +56,8 @@ def test_a_fleet_robot_takes_its_profile_and_objective_from_parameters(ros_conte
 
     node = FleetRobotNode(4, context=ros_context, parameter_overrides=[
         Parameter("capabilities", value=["lift"]), Parameter("speed", value=1.5),
-        Parameter("capacity", value=3), Parameter("objective", value="time")])
+        Parameter("capacity", value=3), Parameter("objective", value="time"),
+        Parameter("fleet_size", value=6)])
     try:
         assert node.profile == Profile(1.5, frozenset({"lift"}), 3)
         assert node.settings.objective == "time"
@@ -64,7 +65,8 @@ def test_a_fleet_robot_takes_its_profile_and_objective_from_parameters(ros_conte
         node.destroy_node()
     with pytest.raises(ValueError, match="capabilities"):
         FleetRobotNode(5, context=ros_context,
-                       parameter_overrides=[Parameter("capabilities", value=[""])])
+                       parameter_overrides=[Parameter("capabilities", value=[""]),
+                                            Parameter("fleet_size", value=6)])
 
 
 @pytest.fixture(scope="module")
