@@ -14,6 +14,10 @@
     heartbeat: 0.5
     discovery_rounds: 2
     reallocate: true
+    objective: distance
+    speed: 1.0
+    capabilities: []
+    capacity: 0
     delivery: at_most_once
     fleet_size: 0
     max_message_bytes: 8388608

@@ -7,4 +7,4 @@ from gaca_ros.core.state_checks import check_cbba_state
 
 ALGORITHM = Algorithm(name="cbba", factory=CbbaAgent, state_check=check_cbba_state,
                       options={"score": "cbba_score"}, variant="cbba_score", variants=SCORES,
-                      listed=1)
+                      listed=1, hetero=True)

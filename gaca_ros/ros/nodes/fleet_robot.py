@@ -1,19 +1,18 @@
 """The robot in fleet mode: a thin adapter around one :class:`OnlineRobot`.
 
 ``ros2 run gaca_ros fleet_robot --ros-args -r __ns:=/robot_3 -p robot_id:=3 -p
-fleet_size:=6`` (the robots of the whole fleet: at most once counts a quorum of them).
-Following Nav2's multi-robot convention the robot lives in its namespace and uses relative
-names for its own topics (``pose`` in; ``gaca/route``, ``gaca/next_goal``, ``gaca/markers``
-out, frame ``map``) and the absolute fleet-wide topics of :mod:`gaca_ros.ros.protocol.topics` for
-what the fleet shares (tasks, cancels, RViz goals, states, task statuses, events). Time is
-the node's ROS clock, so ``use_sim_time`` runs the whole fleet on ``/clock``.
+fleet_size:=6`` (the whole fleet: at most once counts a quorum of it). Following Nav2's
+multi-robot convention the robot lives in its namespace and uses relative names for its own
+topics (``pose`` in; ``gaca/route``, ``gaca/next_goal``, ``gaca/markers`` out, frame ``map``)
+and absolute fleet-wide topics (:mod:`gaca_ros.ros.protocol.topics`) for what the fleet shares.
+Time is the node's ROS clock, so ``use_sim_time`` runs the whole fleet on ``/clock``.
 
 Until its first pose the robot says so (throttled) and sends nothing, so nobody counts it
 in a roster and it bids for nothing. Every rule (epochs, rosters, who keeps which task,
 when a task is done) lives in :class:`~gaca_ros.core.online.OnlineRobot`; this node turns
 messages into its inputs, paces its rounds (:class:`~.gate.RoundGate`) and publishes what
-it answers. A bad message is logged (throttled), counted and dropped. With a ``map`` (a
-YAML, or ``topic``: the grid on ``/map``, awaited) epochs and routes go through the building.
+it answers. A bad message is logged, counted and dropped. With a ``map`` (YAML, or ``topic``:
+``/map``, awaited) epochs and routes go through the building; docs/fleet_mode.md has the rest.
 """
 
 from __future__ import annotations
@@ -37,14 +36,15 @@ from visualization_msgs.msg import MarkerArray
 from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.maps import CostModel, EuclideanCosts, GridCosts, MapError, map_cost_model
 from gaca_ros.core.online.delivery import waiting_line
-from gaca_ros.core.online.robot import EpochKey, OnlineRobot, OnlineSettings, RobotState
-from gaca_ros.core.world import World, costed_world
+from gaca_ros.core.online.epoch import EpochKey, StartReport, epoch_world
+from gaca_ros.core.online.robot import OnlineRobot, OnlineSettings, RobotState
+from gaca_ros.core.world import World
 from gaca_ros.core.online.scenario import Task
 from gaca_ros.ros.nodes import startup
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.wire import fleet as wire
-from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT, fleet_options
+from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT, fleet_options, robot_profile
 from gaca_ros.ros.protocol.gate import RoundGate
 from gaca_ros.ros.nodes.poses import pose_reader, pose_stamped, route_markers, route_path
 from gaca_ros.ros.nodes.diagnostics import publish_status
@@ -108,11 +108,13 @@ class FleetRobotNode(Node):
                                        heartbeat=p.heartbeat,
                                        discovery_rounds=p.discovery_rounds,
                                        tolerance=p.goal_tolerance, reallocate=p.reallocate,
-                                       delivery=p.delivery, fleet_size=p.fleet_size)
+                                       objective=p.objective, delivery=p.delivery,
+                                       fleet_size=p.fleet_size)
         if p.delivery == "at_most_once" and p.fleet_size < 1:
             raise ValueError("fleet_size: set it to the robots of the fleet (delivery "
                              "at_most_once counts a quorum of them), or delivery to "
                              "at_least_once")
+        self.profile = robot_profile(p.speed, p.capabilities, p.capacity)
         pose_type, self._read_pose = pose_reader(p.pose_type)
         self.robot: OnlineRobot | None = None  # created at the first pose
         self.gate = RoundGate(p.round_timeout)
@@ -190,10 +192,10 @@ class FleetRobotNode(Node):
                                f"{costs.grid.height} at {costs.grid.resolution:g} m from "
                                f"{topics.MAP}")
 
-    def _epoch_world(self, key: EpochKey, starts: Sequence[Any],
-                     positions: Sequence[Any]) -> World:
+    def _epoch_world(self, key: EpochKey, reports: Sequence[StartReport],
+                     tasks: Sequence[Task], objective: str) -> World:
         assert self.costs is not None  # the robot exists only once it has its costs
-        return costed_world(self.costs, starts, positions, name=f"epoch-{key[0]}")
+        return epoch_world(key, reports, tasks, objective, self.costs)
 
     def _on_pose(self, msg: Any) -> None:
         point = self._read_pose(msg)
@@ -205,12 +207,17 @@ class FleetRobotNode(Node):
         if self.robot is None:
             self.robot = OnlineRobot(self.robot_id, point, algorithm=self.params.algorithm,
                                      options=fleet_options(self.params.exchange),
-                                     settings=self.settings, world_factory=self._epoch_world)
+                                     settings=self.settings, world_factory=self._epoch_world,
+                                     profile=self.profile)
             self.get_logger().info(f"robot {self.robot_id}: first pose ({point[0]:.2f}, "
                                    f"{point[1]:.2f}); joining the fleet")
             for kind, item in self._pending:
                 self._apply(kind, item, now)
             self._pending.clear()
+        self._pose(point, now)
+
+    def _pose(self, point: tuple[float, float], now: float) -> None:
+        assert self.robot is not None
         before = (len(self.robot.route()), self.robot.holding)
         self.robot.pose(point, now)
         if (len(self.robot.route()), self.robot.holding) != before:
@@ -299,6 +306,9 @@ class FleetRobotNode(Node):
                                    f"{self.resolve_topic_name(self.params.pose_topic)}; "
                                    "not bidding", throttle_duration_sec=LOG_THROTTLE)
             return
+        finish = self.robot.work_finish()
+        if finish is not None and self._now() >= finish:
+            self._pose(self.robot.position, self._now())  # the work is over: done now
         self._step(self._now())
 
     # ------------------------------------------------------------------ rounds
@@ -363,7 +373,11 @@ class FleetRobotNode(Node):
             self._event_pub.publish(String(data=wire.encode_event(self.robot_id, event)))
             status = _STATUS_OF.get(event["event"])
             if status is not None:
-                self._status(event["task"], status, event["robot"], event.get("epoch"), now)
+                finish = event["time"] if status == "done" else None
+                expected = None if finish is not None else \
+                    robot.expected_finishes(now).get(event["task"])
+                self._status(event["task"], status, event["robot"], event.get("epoch"), now,
+                             expected, finish)
             elif event["event"] == "silent":
                 self.get_logger().warning(
                     f"robot {self.robot_id}: silent for {event['seconds']:.1f} s of ROS time, "
@@ -439,9 +453,13 @@ class FleetRobotNode(Node):
             return points
 
     def _status(self, task_id: str, status: str, robot: int | None, epoch: int | None,
-                now: float) -> None:
+                now: float, expected_finish: float | None = None,
+                finish: float | None = None) -> None:
+        """One task's status; ``expected_finish`` (assigned, active: this robot's estimate,
+        driving on from its pose now) and ``finish`` (done) when known."""
         self._status_pub.publish(String(data=wire.encode_status(wire.TaskStatus(
-            task_id, status, robot, epoch, max(0.0, now), self.robot_id))))
+            task_id, status, robot, epoch, max(0.0, now), self.robot_id, expected_finish,
+            finish))))
 
     def _reject(self, kind: str, exc: CodecError | TrustError) -> None:
         self._drop(exc.reason)
