@@ -6,4 +6,6 @@
     bag_path: ''
     settle: 1.0
     deadline: 0.0
+    serve: false
+    ready_path: ''
     keystore: ''

@@ -1,6 +1,7 @@
 """Fleet-mode messages <-> core types, through the one codec and the schema files.
 
-Pure (no rclpy): ``task.v1`` (tasks announced by anyone), ``cancel.v1``, ``task_status.v1``
+Pure (no rclpy): ``task.v1`` (tasks announced by anyone), ``cancel.v1``,
+``robot_control.v1`` (an operator pauses, resumes or drains a robot), ``task_status.v1``
 (what robots say about each task), ``fleet_state.v1`` (an
 :class:`~gaca_ros.core.online.RobotState`, robot -> robots) and ``fleet_event.v1`` (a robot's
 online events, for observers and bags). Every decoder raises
@@ -44,6 +45,8 @@ def encode_tasks(tasks: Sequence[Task], *, priority: Mapping[str, float] | None 
     items = []
     for task in tasks:
         item: dict[str, Any] = {"id": task.id, "position": [float(v) for v in task.position]}
+        if task.robot is not None:
+            item["robot"] = int(task.robot)
         if priority and task.id in priority:
             item["priority"] = float(priority[task.id])
         items.append(item)
@@ -53,13 +56,14 @@ def encode_tasks(tasks: Sequence[Task], *, priority: Mapping[str, float] | None 
 def decode_tasks(text: str | bytes, *, now: float,
                  max_bytes: int = DEFAULT_MAX_BYTES) -> list[Task]:
     """The tasks of a ``task.v1`` message, released at ``now`` (the receiver's time: when it
-    learnt them); ``priority`` and ``metadata`` are accepted and ignored."""
+    learnt them); ``robot`` pins a task; ``priority`` and ``metadata`` are accepted and
+    ignored."""
     data = default_codec().decode_kind("task", text, max_bytes=max_bytes)
     ids = [item["id"] for item in data["tasks"]]
     if len(set(ids)) != len(ids):
         raise CodecError("schema", "tasks: repeat an id")
     return [Task(item["id"], (float(item["position"][0]), float(item["position"][1])),
-                 float(now)) for item in data["tasks"]]
+                 float(now), item.get("robot")) for item in data["tasks"]]
 
 
 def encode_cancel(ids: Sequence[str]) -> str:
@@ -68,6 +72,32 @@ def encode_cancel(ids: Sequence[str]) -> str:
 
 def decode_cancel(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> list[str]:
     return list(default_codec().decode_kind("cancel", text, max_bytes=max_bytes)["ids"])
+
+
+@dataclass(frozen=True)
+class RobotControl:
+    """An operator's word on robot ``robot`` (``msg_schemas/robot_control.v1.json``)."""
+
+    robot: int
+    action: str  # pause | resume | drain
+    policy: str = "reassign"
+
+    @property
+    def mode(self) -> str:
+        """The robot mode the action asks for (``OnlineRobot.set_mode``)."""
+        return {"pause": "paused", "resume": "active", "drain": "draining"}[self.action]
+
+
+def encode_control(control: RobotControl) -> str:
+    data: dict[str, Any] = {"robot": int(control.robot), "action": control.action}
+    if control.action == "drain":
+        data["policy"] = control.policy
+    return default_codec().encode_kind("robot_control", data)
+
+
+def decode_control(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> RobotControl:
+    d = default_codec().decode_kind("robot_control", text, max_bytes=max_bytes)
+    return RobotControl(d["robot"], d["action"], d.get("policy", "reassign"))
 
 
 # ------------------------------------------------------------------------ status
@@ -110,8 +140,7 @@ def encode_state(state: RobotState) -> str:
         "sender": int(state.sender), "time": float(state.time),
         "position": list(_point(state.position)), "route": list(state.route),
         "knowledge": {"version": int(k.version),
-                      "tasks": [{"id": t.id, "position": list(_point(t.position)),
-                                 "release": float(t.release)} for t in k.tasks.values()],
+                      "tasks": [_known_task(t) for t in k.tasks.values()],
                       "done": {tid: int(r) for tid, r in k.done.items()},
                       "cancelled": sorted(k.cancelled)},
         "epoch": None if spec is None else {
@@ -124,8 +153,18 @@ def encode_state(state: RobotState) -> str:
             "algorithm": alloc.algorithm, "sender": int(alloc.sender), "step": int(alloc.step),
             "z": alloc.z, "y": alloc.y, "s": alloc.s, "o": alloc.o, "done": bool(alloc.done),
             "payload": alloc.payload}}
+    if state.mode != "active":  # absent means active: an unchanged fleet sends what it did
+        data["mode"] = state.mode
     codec = default_codec()
     return codec.encode_kind("fleet_state", data, _state_ctx(data))
+
+
+def _known_task(task: Task) -> dict[str, Any]:
+    item: dict[str, Any] = {"id": task.id, "position": list(_point(task.position)),
+                            "release": float(task.release)}
+    if task.robot is not None:
+        item["robot"] = int(task.robot)
+    return item
 
 
 def _state_ctx(data: Mapping[str, Any]) -> Any:
@@ -153,7 +192,8 @@ def decode_state(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> Ro
     for item in k["tasks"]:
         if item["id"] in tasks:
             raise CodecError("schema", f"knowledge.tasks: repeat id {item['id']!r}")
-        tasks[item["id"]] = Task(item["id"], _point(item["position"]), float(item["release"]))
+        tasks[item["id"]] = Task(item["id"], _point(item["position"]), float(item["release"]),
+                                 item.get("robot"))
     knowledge = Knowledge(k["version"], MappingProxyType(tasks),
                           MappingProxyType(dict(k["done"])), frozenset(k["cancelled"]))
     e = d["epoch"]
@@ -168,4 +208,5 @@ def decode_state(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> Ro
     effective = None if d["effective"] is None else (int(d["effective"][0]),
                                                      int(d["effective"][1]))
     return RobotState(d["sender"], float(d["time"]), _point(d["position"]), tuple(d["route"]),
-                      knowledge, spec, effective, MappingProxyType(reports), alloc)
+                      knowledge, spec, effective, MappingProxyType(reports), alloc,
+                      d.get("mode", "active"))

@@ -62,8 +62,8 @@ _IDENTITY = re.compile(r"(robot|task_source)/(0|[1-9][0-9]{0,5})|coordinator|ora
 #: Message kinds each role may sign; a state or result must also carry the signer's robot id.
 _MAY_SIGN = {
     "robot": frozenset({"state", "result", "task_done", "fleet_state"}),
-    "task_source": frozenset({"task", "cancel"}),
-    COORDINATOR_IDENTITY: frozenset({"world", "task", "cancel"}),
+    "task_source": frozenset({"task", "cancel", "robot_control"}),
+    COORDINATOR_IDENTITY: frozenset({"world", "task", "cancel", "robot_control"}),
     ORACLE_IDENTITY: frozenset({"oracle"}),
 }
 

@@ -31,6 +31,12 @@ from gaca_ros.core.world import World, make_world
 
 #: Every event an online robot emits (``drain_events``); ``fleet_event.v1`` lists the same.
 EVENT_KINDS = ("done", "started", "assigned", "epoch", "robot_lost", "silent")
+#: What a robot does with work (``set_mode``): ``active`` takes new work; ``paused`` holds
+#: still and keeps its route for later, taking nothing new; ``draining`` takes nothing new.
+MODES = ("active", "paused", "draining")
+#: What a draining robot gives back: ``reassign`` everything, ``finish`` all but the task
+#: in progress (which it finishes).
+DRAIN_POLICIES = ("reassign", "finish")
 #: (number, proposer): the order in which epochs supersede each other.
 EpochKey = tuple[int, int]
 #: Builds an epoch's world from (epoch key, starts, task positions); lets an in-process fleet
@@ -126,6 +132,7 @@ class RobotState:
     effective: EpochKey | None  # the epoch whose routes the sender drives
     reports: Mapping[int, StartReport] = field(default_factory=dict)
     alloc: AgentState | None = None
+    mode: str = "active"  # one of MODES: whether the sender takes new work
 
 
 def default_world_factory(key: EpochKey, starts: Sequence[Point],
@@ -178,6 +185,9 @@ class OnlineRobot:
         self._last_sent = -math.inf
         self._rejoin = False  # silent past the dropout: propose an epoch with itself back in
         self._events: list[dict[str, Any]] = []
+        self.mode = "active"  # one of MODES
+        self._pinned: dict[str, None] = {}  # tasks pinned to this robot, in order learnt
+        self._peers: dict[int, RobotState] = {}  # the latest state of each peer
 
     # ---------------------------------------------------------------- inputs
     def task_released(self, task: Task, now: float) -> None:
@@ -185,6 +195,7 @@ class OnlineRobot:
         if task.id not in self._tasks:
             self._tasks[task.id] = task
             self._changed()
+            self._take_pinned([task], now)
 
     def task_cancelled(self, task_id: str, now: float) -> None:
         """A task nobody should do any more; taken off this robot's route at once."""
@@ -192,6 +203,24 @@ class OnlineRobot:
             self._cancelled.add(task_id)
             self._changed()
             self._prune_route(now)
+
+    def set_mode(self, mode: str, now: float, policy: str = "reassign") -> None:
+        """An operator's word on this robot: ``paused`` (hold still, keep the route for
+        later), ``draining`` (take no new work; ``policy`` says what goes back to the fleet,
+        see :data:`DRAIN_POLICIES`) or ``active`` again. The fleet learns it from the next
+        state: an epoch whose roster holds a robot that takes no work is superseded by one
+        without it (``tick``), and what the robot still holds stays out of every epoch, so
+        each task is done once. Tasks pinned to the robot stay its own."""
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+        if policy not in DRAIN_POLICIES:
+            raise ValueError(f"policy must be one of {', '.join(DRAIN_POLICIES)}, "
+                             f"got {policy!r}")
+        if mode == self.mode:
+            return
+        self.mode = mode
+        if mode == "draining":
+            self._set_route(self._route[:1] if policy == "finish" else [], now)
 
     def pose(self, position: Point, now: float) -> None:
         """Where the robot is; reaching the head of the route (within tolerance) does it."""
@@ -216,7 +245,10 @@ class OnlineRobot:
         if self._rounds > self.settings.discovery_rounds:
             stalled = self.spec is not None and self.phase != "idle" \
                 and not set(self.spec.roster) <= alive
-            if stalled or (self.phase == "idle" and self._needs_epoch(alive)):
+            # an epoch that counts on this robot, which takes no new work: supersede it
+            leaving = self.mode != "active" and self.phase in ("gather", "alloc")
+            if (stalled or leaving or (self.phase == "idle" and self._needs_epoch(alive))) \
+                    and self._available(alive):
                 self._propose(alive, now)
         alloc = None
         if self.phase == "alloc" and self._allocator is not None:
@@ -243,8 +275,9 @@ class OnlineRobot:
         for state in states:
             if heard.get(state.sender, -math.inf) < state.time:
                 heard[state.sender] = state.time
+                self._peers[state.sender] = state
             self._lost.discard(state.sender)
-            self._merge(state.sender, state.knowledge)
+            self._merge(state.sender, state.knowledge, now)
             epoch = state.epoch
             if epoch is not None and epoch is not self.spec and (
                     self.spec is None or epoch.key > self.spec.key):
@@ -283,8 +316,13 @@ class OnlineRobot:
         return list(self._route)
 
     def goal(self) -> Point | None:
-        """The position of the task in progress, or None when idle."""
-        return self._tasks[self._route[0]].position if self._route else None
+        """The position of the task in progress, or None when idle or paused."""
+        route = self.driving()
+        return self._tasks[route[0]].position if route else None
+
+    def driving(self) -> list[str]:
+        """The route the robot drives now: its route, or nothing while paused."""
+        return [] if self.mode == "paused" else list(self._route)
 
     def task(self, task_id: str) -> Task:
         return self._tasks[task_id]
@@ -324,7 +362,8 @@ class OnlineRobot:
         in_epoch = self.phase in ("gather", "alloc")
         return RobotState(self.robot_id, now, self.position, tuple(self._route),
                           self._knowledge(), self.spec, self.effective,
-                          MappingProxyType(dict(self._reports)) if in_epoch else {}, alloc)
+                          MappingProxyType(dict(self._reports)) if in_epoch else {}, alloc,
+                          self.mode)
 
     def _wake(self, now: float) -> None:
         """Give everything up after a silence of its own longer than the dropout.
@@ -371,7 +410,7 @@ class OnlineRobot:
                                        frozenset(self._cancelled))
         return self._snapshot
 
-    def _merge(self, sender: int, knowledge: Knowledge) -> None:
+    def _merge(self, sender: int, knowledge: Knowledge, now: float) -> None:
         if self._merged.get(sender) == knowledge.version:
             return  # knowledge only grows: an unchanged version has nothing new
         self._merged[sender] = knowledge.version
@@ -379,6 +418,7 @@ class OnlineRobot:
         fresh_done = knowledge.done.keys() - self._done.keys()
         self._tasks.update((key, knowledge.tasks[key]) for key in fresh_tasks)
         self._done.update((key, knowledge.done[key]) for key in fresh_done)
+        self._take_pinned([knowledge.tasks[key] for key in sorted(fresh_tasks)], now)
         grew = bool(fresh_tasks or fresh_done)
         if not knowledge.cancelled <= self._cancelled:
             self._cancelled |= knowledge.cancelled
@@ -400,20 +440,40 @@ class OnlineRobot:
     def _open(self) -> set[str]:
         return set(self._tasks) - set(self._done) - self._cancelled
 
+    def _mode_of(self, robot: int) -> str:
+        if robot == self.robot_id:
+            return self.mode
+        peer = self._peers.get(robot)
+        return "active" if peer is None else peer.mode
+
+    def _available(self, alive: set[int]) -> set[int]:
+        """The live robots that take new work: an epoch's roster."""
+        return {robot for robot in alive if self._mode_of(robot) == "active"}
+
+    def _allocatable(self, alive: set[int]) -> set[str]:
+        """Open tasks an epoch allocates: not pinned to a robot, not held by a live robot
+        that takes no new work (a paused one's route, a finishing one's task in progress;
+        a lost robot's tasks do go back)."""
+        held = {t for t in self._open() if self._tasks[t].robot is not None}
+        for robot in alive - self._available(alive):
+            held.update(self._route if robot == self.robot_id else self._peers[robot].route)
+        return self._open() - held
+
     def _needs_epoch(self, alive: set[int]) -> bool:
         if self.phase != "idle":
             return False
-        open_tasks = self._open()
-        if not open_tasks:
+        open_tasks = self._allocatable(alive)
+        available = self._available(alive)
+        if not open_tasks or not available:
             return False
         if self.spec is None or self._rejoin:
             return True
-        return alive != set(self.spec.roster) or not open_tasks <= set(self.spec.tasks)
+        return available != set(self.spec.roster) or not open_tasks <= set(self.spec.tasks)
 
     def _propose(self, alive: set[int], now: float) -> None:
         number = (self.spec.number if self.spec is not None else 0) + 1
-        self._adopt(EpochSpec(number, self.robot_id, tuple(sorted(self._open())),
-                              tuple(sorted(alive))), now)
+        self._adopt(EpochSpec(number, self.robot_id, tuple(sorted(self._allocatable(alive))),
+                              tuple(sorted(self._available(alive)))), now)
 
     def _adopt(self, spec: EpochSpec, now: float) -> None:
         self.spec = spec
@@ -428,9 +488,11 @@ class OnlineRobot:
         if self.phase == "idle":  # a superseded epoch in progress had truncated the route
             self._held = set(self._route)
         if self.robot_id not in spec.roster:
-            # dropped (or not yet in): whatever it held is someone else's now
+            # dropped (or not yet in): whatever it held is someone else's now, except what a
+            # robot that takes no new work still holds outside the epoch
             self.phase = "outside"
-            self._set_route([], now)
+            self._set_route([t for t in self._route if self.mode != "active"
+                             and t not in spec.tasks], now)
             return
         self.phase = "gather"
         kept = self._route[:1] if self.settings.reallocate else list(self._route)
@@ -501,9 +563,25 @@ class OnlineRobot:
         if kept != self._route:
             self._set_route(kept, now)
 
+    def _take_pinned(self, tasks: Sequence[Task], now: float) -> None:
+        """Tasks pinned to this robot go on its route as they are learnt (announced as
+        assigned); a task pinned to another robot is that robot's."""
+        fresh = [t.id for t in tasks if t.robot == self.robot_id and t.id not in self._pinned]
+        if not fresh:
+            return
+        self._pinned.update(dict.fromkeys(fresh))
+        self._set_route(self._route, now)
+        for task in fresh:
+            if task in self._route:
+                self._emit("assigned", now, task=task, robot=self.robot_id, epoch=None)
+
     def _set_route(self, route: list[str], now: float) -> None:
         head = self._route[0] if self._route else None
         self._route = list(route)
+        if self._pinned:  # pinned tasks stay on the route, after the allocated ones
+            held = set(self._route)
+            self._route += [t for t in self._pinned if t not in held and t not in self._done
+                            and t not in self._cancelled]
         if self._route and self._route[0] != head:
             self._emit("started", now, task=self._route[0], robot=self.robot_id)
 

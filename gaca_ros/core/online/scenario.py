@@ -34,11 +34,13 @@ class ScenarioError(WorldError):
 
 @dataclass(frozen=True)
 class Task:
-    """A task: a stable id (unique in its scenario), a position and the time it is known."""
+    """A task: a stable id (unique in its scenario), a position and the time it is known;
+    ``robot``: pinned to that robot (an operator's direct assignment, never auctioned)."""
 
     id: str
     position: Point
     release: float = 0.0
+    robot: int | None = None
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,8 @@ with MCAP storage (:mod:`.bag`).
 
 It writes ``events_path`` (JSON: events, paths, message counts) and exits 0 when every
 task announced is done or cancelled and nothing more is due, 3 when ``deadline`` passes
-first; ``gaca fleet`` turns that file into ``events.jsonl``, ``summary.json`` and figures.
+first (with ``serve``, only when stopped); ``gaca fleet`` turns that file into
+``events.jsonl``, ``summary.json`` and figures. ``ready_path`` is written at the start.
 """
 
 from __future__ import annotations
@@ -185,6 +186,9 @@ class ObserverNode(Node):
         if start is not None and self.start is None:
             self.start = start
             self.unheard = parse_unheard(msg.data)
+            if self.params.ready_path:
+                FsPath(self.params.ready_path).write_text(json.dumps(
+                    {"start": start, "unheard": self.unheard}), encoding="utf-8")
             if self.unheard:  # this log is what ``gaca fleet`` shows as it runs
                 self.get_logger().warning(
                     f"the scenario starts without robot(s) {self.unheard}: started but "
@@ -256,6 +260,8 @@ class ObserverNode(Node):
         if self.start is None or self.exit_code is not None:
             return
         now = self._last = self._time()
+        if self.params.serve:
+            return  # a serving fleet ends when it is stopped
         if self.log.settled() and now > self._last_due:
             if self._settled_at is None:
                 self._settled_at = now

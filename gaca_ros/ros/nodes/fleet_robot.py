@@ -115,6 +115,8 @@ class FleetRobotNode(Node):
         self.create_subscription(pose_type, p.pose_topic, self._on_pose, qos.sensor_reader())
         self.create_subscription(String, topics.FLEET_TASKS, self._on_tasks, qos.tasks())
         self.create_subscription(String, topics.FLEET_CANCEL, self._on_cancel, qos.tasks())
+        self.create_subscription(String, topics.FLEET_ROBOT_CONTROL, self._on_control,
+                                 qos.tasks())
         self.create_subscription(PoseStamped, topics.GOAL_POSE, self._on_goal, qos.tasks())
         self.create_subscription(String, topics.FLEET_STATE, self._on_state,
                                  qos.state(fleet_size=STATE_FLEET))
@@ -185,6 +187,16 @@ class FleetRobotNode(Node):
             return
         self._input("cancel", ids)
 
+    def _on_control(self, msg: String) -> None:
+        try:
+            control = wire.decode_control(self.trust.open_as(msg.data, "robot_control"),
+                                          max_bytes=self.params.max_message_bytes)
+        except (CodecError, TrustError) as exc:
+            self._reject("robot control", exc)
+            return
+        if control.robot == self.robot_id:
+            self._input("control", control)
+
     def _on_goal(self, msg: PoseStamped) -> None:
         if self.trust.enabled:  # a PoseStamped carries no seal: anyone could have sent it
             self._reject("goal pose", TrustError("unsigned", "a goal pose cannot be signed; "
@@ -215,6 +227,10 @@ class FleetRobotNode(Node):
                 if task.id not in self._announced:
                     self._announced.add(task.id)
                     self._status(task.id, "pending", None, None, now)
+        elif kind == "control":
+            self.robot.set_mode(item.mode, now, item.policy)
+            self.get_logger().info(f"robot {self.robot_id}: {item.mode} ({item.action})")
+            self._publish(self.robot.announce(now))  # the fleet learns it at once
         else:
             for task_id in item:
                 self.robot.task_cancelled(task_id, now)
@@ -324,7 +340,7 @@ class FleetRobotNode(Node):
     def _show(self, now: float) -> None:
         robot = self.robot
         assert robot is not None
-        route = tuple(robot.route())
+        route = tuple(robot.driving())
         stamp = self.get_clock().now().to_msg()
         if route != self._route_shown or now - self._shown_at >= PATH_PERIOD:
             # on every change, and now and then for the moving start point; not on every

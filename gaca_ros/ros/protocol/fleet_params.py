@@ -95,6 +95,9 @@ OBSERVER: tuple[Param, ...] = table("fleet_observer", {
                   (0.0, FLOAT_MAX)),
     "deadline": Doc("Scenario time after which the run ends, done or not (0: none).",
                     (0.0, FLOAT_MAX)),
+    "serve": Doc("Keep observing when every task is done (a serving fleet takes tasks "
+                 "from outside until it is stopped)."),
+    "ready_path": Doc("Written once the sim has started (every robot heard); empty: none."),
     "keystore": Doc("Keystore directory: count only tasks and cancels the robots take "
                     "(signed; no goal poses). Empty: $GACA_KEYSTORE, else all of them."),
 })

@@ -52,6 +52,9 @@ def route_topic(robot_id: int) -> str:
 FLEET_TASKS = "/fleet/tasks"
 #: Task cancellations (``cancel.v1``), any node -> robots.
 FLEET_CANCEL = "/fleet/cancel"
+#: An operator's word on one robot (``robot_control.v1``: pause, resume, drain), any task
+#: source -> robots.
+FLEET_ROBOT_CONTROL = "/fleet/robot_control"
 #: RViz's "2D Goal Pose" default topic: a ``geometry_msgs/PoseStamped`` becomes a task.
 GOAL_POSE = "/goal_pose"
 #: Online robot states (``fleet_state.v1``), robot -> robots.

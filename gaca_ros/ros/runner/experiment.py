@@ -80,21 +80,23 @@ class FleetSession:
 
 @contextmanager
 def fleet_session(run_dir: Path, *, isolation_mode: str, keep: bool,
-                  progress: TextIO | None) -> Iterator[FleetSession]:
-    """The life of a scripted fleet (experiments and ``gaca fleet`` alike): lease a domain,
-    isolate, take SIGTERM as Ctrl-C; on the way out stop every process, whatever happened,
-    and remove ``run_dir`` after a clean run unless ``keep`` (otherwise say where the logs
-    are)."""
+                  progress: TextIO | None, domain: int | None = None
+                  ) -> Iterator[FleetSession]:
+    """The life of a scripted fleet (experiments and ``gaca fleet`` alike): lease a domain
+    (unless given ``domain``, the caller's), isolate, take SIGTERM as Ctrl-C; on the way out
+    stop every process, whatever happened, and remove ``run_dir`` after a clean run unless
+    ``keep`` (otherwise say where the logs are)."""
     ok = False
     in_main = threading.current_thread() is threading.main_thread()
     previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt) if in_main else None
     session: FleetSession | None = None
     try:
         with ExitStack() as stack:
-            lease = stack.enter_context(DomainLease())
+            domain_id = domain if domain is not None else \
+                stack.enter_context(DomainLease()).domain_id
             iso = isolation(isolation_mode)
             stack.callback(iso.close)
-            session = FleetSession(lease.domain_id, iso, run_dir)
+            session = FleetSession(domain_id, iso, run_dir)
             yield session
             ok = True
     finally:

@@ -10,7 +10,9 @@ observer saw becomes ``events.jsonl``, ``summary.json`` and the figures of ``gac
 (:mod:`.report`), beside the in-process online run of the same scenario.
 
 The fleet is signed unless told otherwise: without a ``keystore`` (and not ``insecure``)
-:func:`run_fleet` creates one for the run in its run directory (docs/trust.md).
+:func:`run_fleet` creates one for the run in its run directory (docs/trust.md). A serving
+fleet (``serve``) runs in the caller's namespace and domain until interrupted, and takes
+tasks from clients there (:mod:`gaca_ros.client`).
 More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.runner.fleet_mode``.
 """
 
@@ -31,7 +33,7 @@ from gaca_ros.ros.runner.experiment import fleet_session
 from gaca_ros.ros.protocol.fleet_params import FEEDER, FLEET_ROBOT, FLEET_SIM, OBSERVER
 from gaca_ros.ros.runner.spec import FleetError, NodeSpec
 from gaca_ros.ros.runner.netns import dds_env
-from gaca_ros.ros.runner.supervise import FleetProcess
+from gaca_ros.ros.runner.supervise import FleetProcess, stop_processes
 from gaca_ros.wire.trust import create_keystore
 
 
@@ -98,6 +100,8 @@ class FleetModeConfig:
     :class:`~gaca_ros.ros.runner.experiment.FleetConfig`.
     ``keystore``: the fleet's keystore directory; None: one is created for the run, unless
     ``insecure`` (nothing sealed or checked).
+    ``serve``: keep running after the scenario, taking tasks from outside, until SIGINT or
+    SIGTERM; ``domain``: the ROS domain id to run on (None: a leased one).
     """
 
     algorithm: str = "gaca"
@@ -115,6 +119,8 @@ class FleetModeConfig:
     run_dir: str | Path | None = None
     keystore: str | Path | None = None
     insecure: bool = False
+    serve: bool = False
+    domain: int | None = None
 
     @property
     def rules(self) -> OnlineSettings:
@@ -130,6 +136,8 @@ class FleetModeConfig:
             raise ValueError("robots_per_process must be at least 1")
         if self.insecure and self.keystore is not None:
             raise ValueError("keystore and insecure exclude each other")
+        if self.domain is not None and not 0 <= self.domain <= 232:
+            raise ValueError(f"domain must be a ROS domain id 0..232, got {self.domain!r}")
 
 
 @dataclass
@@ -185,7 +193,9 @@ def fleet_specs(scenario_path: Path, directory: Path, config: FleetModeConfig,
     observer = {"scenario_file": str(scenario_path),
                 "events_path": str(directory / "observed.json"),
                 "bag_path": str(directory / "bag") if config.record else "",
-                "deadline": float(deadline), "settle": 0.5 * scale, **keystore}
+                "deadline": 0.0 if config.serve else float(deadline), "serve": config.serve,
+                "ready_path": str(directory / READY_FILE), "settle": 0.5 * scale,
+                **keystore}
 
     def spec(label: str, module: str, table: Any, values: dict[str, Any],
              **kw: Any) -> ModeSpec:
@@ -197,6 +207,11 @@ def fleet_specs(scenario_path: Path, directory: Path, config: FleetModeConfig,
             spec("task_feeder", "task_feeder", FEEDER, feeder, restart=config.feeder_restart,
                  restartable=config.feeder_restart is not None),
             spec("fleet_observer", "fleet_observer", OBSERVER, observer)]
+
+
+#: What the observer writes in the run directory once the sim has started (every robot
+#: heard): the sign that clients can reach the fleet.
+READY_FILE = "ready.json"
 
 
 def run_keystore(directory: Path, scenario: Scenario) -> Path:
@@ -214,17 +229,35 @@ def fleet_env(domain_id: int) -> dict[str, str]:
     return {**dds_env(domain_id), "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
 
 
+@dataclass
+class ReadyWatch:
+    """Calls ``on_ready(domain)`` once, when the observer's ready file appears."""
+
+    path: Path
+    domain: int
+    on_ready: Callable[[int], None] | None
+    seen: bool = False
+
+    def poll(self) -> None:
+        if not self.seen and self.path.exists():
+            self.seen = True
+            if self.on_ready is not None:
+                self.on_ready(self.domain)
+
+
 def run_fleet(scenario_path: str | Path, out: str | Path,
               config: FleetModeConfig = FleetModeConfig(), *,
               progress: TextIO | None = None,
               monitor: Callable[[Sequence[FleetProcess], Path], None] | None = None,
-              ) -> FleetRun:
+              on_ready: Callable[[int], None] | None = None) -> FleetRun:
     """Run the scenario as a fleet (see the module docstring); outputs go to ``out``.
 
     ``monitor`` is called about 10 times a second with the live supervised processes and
     the run directory (whose ``robots.json`` names the robot processes), e.g. to signal a
-    robot or sample memory. Raises :class:`FleetError` when the fleet itself fails;
-    ``KeyboardInterrupt`` on Ctrl-C or SIGTERM; every process is stopped first.
+    robot or sample memory; ``on_ready`` once with the domain id when the scenario starts
+    (every robot heard). Raises :class:`FleetError` when the fleet itself fails;
+    ``KeyboardInterrupt`` on Ctrl-C or SIGTERM (a serving fleet ends there: its outputs
+    are what it observed), every process stopped first.
     """
     scenario_path = Path(scenario_path).resolve()
     scenario = load_scenario(scenario_path)
@@ -241,15 +274,27 @@ def run_fleet(scenario_path: str | Path, out: str | Path,
     specs = fleet_specs(scenario_path, directory, config, scenario)
     started = time.monotonic()
     with fleet_session(directory, isolation_mode=config.isolation, keep=keep,
-                       progress=progress) as session:
+                       progress=progress, domain=config.domain) as session:
         mode = session.isolation.mode
         # for tools that join the fleet from outside (a test, an operator's script)
         (directory / "fleet.json").write_text(json.dumps(
             {"domain_id": session.domain_id, "isolation": mode}), encoding="utf-8")
         supervisor = session.start(specs, fleet_env(session.domain_id))
-        watch = None if monitor is None else (lambda live: monitor(live, directory))
-        code = supervisor.wait(started=started, timeout=config.timeout, monitor=watch,
-                               progress=progress)
+        ready = ReadyWatch(directory / READY_FILE, session.domain_id, on_ready)
+
+        def watch(live: Sequence[FleetProcess]) -> None:
+            ready.poll()
+            if monitor is not None:
+                monitor(live, directory)
+
+        try:
+            code = supervisor.wait(started=started, timeout=config.timeout, monitor=watch,
+                                   progress=progress)
+        except KeyboardInterrupt:
+            if not config.serve:
+                raise
+            stop_processes(session.processes)  # SIGINT first: the observer writes its file
+            code = 0
         rss = {p.spec.label: p.peak_rss_mb for p in session.processes
                if p.peak_rss_mb is not None}
         observed_path = directory / "observed.json"

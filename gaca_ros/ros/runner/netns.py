@@ -147,9 +147,13 @@ class Isolation:
 
 def isolation(mode: str = "auto") -> Isolation:
     """``auto``: a private namespace when possible (or already inside one), else
-    ``localhost``; ``netns`` insists on a namespace; ``localhost`` skips it."""
-    if mode not in ("auto", "netns", "localhost"):
+    ``localhost``; ``netns`` insists on a namespace; ``localhost`` skips it; ``none``: the
+    caller's namespace, whatever it is (a serving fleet that clients in the caller's shell
+    reach; :func:`dds_env` still pins discovery to loopback)."""
+    if mode not in ("auto", "netns", "localhost", "none"):
         raise ValueError(f"unknown isolation mode {mode!r}")
+    if mode == "none":
+        return Isolation("none")
     if mode != "localhost":
         if only_loopback():
             return Isolation("inherited")
