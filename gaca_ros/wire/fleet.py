@@ -40,7 +40,8 @@ class TaskStatus:
 
 # ------------------------------------------------------------------ tasks, cancels
 
-def encode_tasks(tasks: Sequence[Task], *, priority: Mapping[str, float] | None = None) -> str:
+def encode_tasks(tasks: Sequence[Task], *, priority: Mapping[str, float] | None = None,
+                 metadata: Mapping[str, Mapping[str, Any]] | None = None) -> str:
     """Tasks released together, as one ``task.v1`` message (so robots learn them at once)."""
     items = []
     for task in tasks:
@@ -49,6 +50,8 @@ def encode_tasks(tasks: Sequence[Task], *, priority: Mapping[str, float] | None 
             item["robot"] = int(task.robot)
         if priority and task.id in priority:
             item["priority"] = float(priority[task.id])
+        if metadata and metadata.get(task.id):
+            item["metadata"] = dict(metadata[task.id])
         items.append(item)
     return default_codec().encode_kind("task", {"tasks": items})
 
