@@ -16,3 +16,15 @@ if [ "$want" != "$have" ]; then
     .venv/bin/python -m pip install --quiet --disable-pip-version-check --no-deps -e .
     echo "$want" > .venv/.gaca-installed
 fi
+# The dashboard's browser test (test/test_operate_ros.py) drives Debian's chromium headless;
+# install it where this runs as root with apt (CI, the developers' machines).
+if ! command -v chromium >/dev/null 2>&1; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+        export DEBIAN_FRONTEND=noninteractive
+        apt-get install -y -q chromium >/dev/null 2>&1 \
+            || { apt-get update -q >/dev/null && apt-get install -y -q chromium >/dev/null; }
+    else
+        echo "setup.sh: chromium is missing; the dashboard test needs it (apt-get install" \
+            "chromium)" >&2
+    fi
+fi

@@ -148,3 +148,35 @@ def test_modes_and_policies_are_checked_and_travel_in_the_state():
     assert '"mode"' not in wire.encode_state(OnlineRobot(1, (0.0, 0.0)).tick(0.0))
     control = wire.decode_control(wire.encode_control(wire.RobotControl(3, "drain", "finish")))
     assert (control.robot, control.mode, control.policy) == (3, "draining", "finish")
+
+
+def test_the_view_keeps_each_tasks_last_holder_and_the_snapshot_draws_routes():
+    """Several robots speak of one task; the view answers once (final words win, an old
+    pending does not undo an assignment), and the dashboard's snapshot follows it."""
+    from gaca_ros.client.view import FleetView
+    from gaca_ros.dashboard.server import snapshot
+
+    view = FleetView()
+    view.announced([Task("a", (3.0, 4.0)), Task("b", (5.0, 5.0))])
+    for word in (wire.TaskStatus("a", "pending", None, None, 1.0, 0),
+                 wire.TaskStatus("a", "assigned", 1, 1, 2.0, 1),
+                 wire.TaskStatus("a", "pending", None, None, 3.0, 2),  # a slow robot
+                 wire.TaskStatus("a", "assigned", 2, 2, 4.0, 2),  # re-assigned
+                 wire.TaskStatus("b", "cancelled", None, None, 1.0, 0),
+                 wire.TaskStatus("b", "done", 1, None, 2.0, 1)):
+        view.status(word)
+    assert (view.task("a").status, view.task("a").robot) == ("assigned", 2)
+    assert view.task("b").status == "cancelled" and view.task("b").final
+    robot = OnlineRobot(2, (1.0, 1.0))
+    robot.task_released(Task("a", (3.0, 4.0)), 0.0)
+    robot._set_route(["a"], 0.0)
+    view.state(wire.decode_state(wire.encode_state(robot.tick(5.0))))
+    view.event(0, {"time": 4.0, "event": "robot_lost", "robot": 2, "by": 0})
+    assert view.robot(2).state == "active"  # its state is newer than the loss
+    view.event(0, {"time": 6.0, "event": "robot_lost", "robot": 2, "by": 0})
+    assert view.robot(2).state == "lost"
+    snap = snapshot(view, {"resolution": 1.0, "origin": [0, 0], "width": 2, "height": 2,
+                           "occupied": [[0, 1]]})
+    assert snap["robots"][0]["points"] == [[1.0, 1.0], [3.0, 4.0]]
+    assert {t["id"]: t["status"] for t in snap["tasks"]} == {"a": "assigned", "b": "cancelled"}
+    assert snap["map"]["occupied"] == [[0, 1]] and snap["events"][0]["time"] == 6.0

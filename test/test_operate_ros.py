@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
+import urllib.request
 from collections import Counter
 from pathlib import Path
 from typing import Any, Iterator
@@ -196,6 +199,51 @@ def test_a_client_on_a_running_node_gets_futures_and_never_blocks(signed, ros_co
     finally:
         executor.shutdown()
         node.destroy_node()
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def chromium(*args: str) -> subprocess.CompletedProcess[str]:
+    """Debian's chromium, headless (root needs --no-sandbox); scripts/setup.sh installs it."""
+    browser = shutil.which("chromium")
+    assert browser, "chromium is not installed (scripts/setup.sh installs it)"
+    return subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu",
+                           "--virtual-time-budget=2000", *args], capture_output=True,
+                          text=True, timeout=180, check=False)
+
+
+@slow
+def test_the_dashboard_in_a_real_browser_shows_robots_and_a_submitted_task(signed, tmp_path):
+    from gaca_ros.dashboard.server import DashboardServer
+
+    with DashboardServer(domain=signed.domain, port=free_port(),
+                         keystore=signed.keystore) as board:
+        board.client.wait_for_fleet(60)
+        (line,) = signed.lines("task", "submit", "--position", "40", "40", "--id", "dash-1")
+        request = urllib.request.Request(f"{board.url}api/tasks", method="POST",
+                                         data=json.dumps({"x": 41, "y": 2}).encode())
+        with urllib.request.urlopen(request, timeout=30) as reply:
+            form = json.loads(reply.read())["id"]  # what the page's form does
+        deadline = time.monotonic() + 60
+        while board.client.task(form) is None and time.monotonic() < deadline:
+            time.sleep(0.1)
+        page = chromium("--dump-dom", board.url)
+        assert page.returncode == 0, page.stderr[-2000:]
+        dom = page.stdout
+        for robot in range(len(ROBOTS)):
+            assert f'data-robot="{robot}"' in dom
+        assert 'data-task="dash-1"' in dom and f'data-task="{form}"' in dom
+        assert "robot(s)" in dom and "no answer" not in dom
+        shot = tmp_path / "dashboard.png"
+        done = chromium("--window-size=1280,800", f"--screenshot={shot}", board.url)
+        assert done.returncode == 0 and shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        with urllib.request.urlopen(f"{board.url}static/app.js", timeout=30) as reply:
+            script = reply.read().decode()
+        assert "http" not in script.replace("http://www.w3.org/2000/svg", "")  # no CDN
 
 
 @slow

@@ -18,7 +18,7 @@ from gaca_ros.service import InputError
 
 #: Subcommand modules under gaca_ros.cli, in help order.
 SUBCOMMANDS = ("demo", "solve", "worlds", "experiment", "plot", "scenarios", "online",
-               "fleet", "keystore", "operate")
+               "fleet", "keystore", "operate", "dashboard")
 
 
 class UsageError(Exception):

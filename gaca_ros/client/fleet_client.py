@@ -91,7 +91,7 @@ class FleetClient:
                                                                            "0") or 0)
         self.trust = Trust(Keystore.load(keystore), task_source_identity(0)) if keystore \
             else Trust.from_parameter("", task_source_identity(0))
-        self._lock = threading.Lock()
+        self.lock = threading.Lock()
         self._requests: list[_Request] = []
         self.view = FleetView()
         self._own = node is None
@@ -104,7 +104,7 @@ class FleetClient:
             node = rclpy.create_node(f"gaca_client_{os.getpid()}_{next(_names)}",
                                      context=self._context)
         self.node = node
-        self.link = ClientLink(node, self.view, self.trust, self._lock, self._pump)
+        self.link = ClientLink(node, self.view, self.trust, self.lock, self._pump)
         self._timer = node.create_timer(0.1, self._pump)
         if self._own:
             self._executor = SingleThreadedExecutor(context=self._context)
@@ -180,17 +180,17 @@ class FleetClient:
     # ---------------------------------------------------------- snapshots
     def task(self, task: str) -> TaskInfo | None:
         """The task's status as heard so far (None: no robot spoke of it yet)."""
-        with self._lock:
+        with self.lock:
             return self.view.task(task)
 
     def status(self) -> list[TaskInfo]:
         """Every task heard of so far."""
-        with self._lock:
+        with self.lock:
             return self.view.tasks()
 
     def robots(self) -> list[RobotInfo]:
         """Every robot heard so far (states come at the heartbeat: listen a moment)."""
-        with self._lock:
+        with self.lock:
             return self.view.robots()
 
     def close(self) -> None:
@@ -228,7 +228,7 @@ class FleetClient:
         from rclpy.task import Future
 
         request = _Request(Future(), answer, topic, text)
-        with self._lock:
+        with self.lock:
             self._requests.append(request)
         self._pump()
         return request.future
@@ -236,7 +236,7 @@ class FleetClient:
     def _pump(self) -> None:
         """Resolve what the fleet confirmed; (re)send the rest once the topic has readers."""
         now = time.monotonic()
-        with self._lock:
+        with self.lock:
             ready = [(r, r.answer(self.view)) for r in self._requests]
             self._requests = [r for r, result in ready if result is None
                               and not r.future.cancelled()]
@@ -257,7 +257,7 @@ class FleetClient:
         while not future.done():
             if deadline is not None and time.monotonic() > deadline:
                 future.cancel()
-                with self._lock:
+                with self.lock:
                     heard = bool(self.view.robots())
                 if not heard:
                     raise NoFleetError(f"no fleet heard on domain {self.domain}")
