@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any, Sequence
 
 from gaca_ros.core.online.robot import DRAIN_POLICIES
-from gaca_ros.core.online.scenario import Task
+from gaca_ros.core.online.scenario import NO_WINDOW, Task
 from gaca_ros.wire import fleet as wire
 
 #: The actions of ``robot_control.v1``.
@@ -45,7 +45,8 @@ def task_id(value: Any) -> str:
 class TaskRequest:
     """A task to submit. ``position`` (x, y[, z]; the fleet plans in the plane, z is
     dropped), ``requires`` (capabilities), ``duration`` (seconds of work at the task),
-    ``window`` (earliest, latest start), ``priority`` (> 0), ``robot`` (pin to that robot),
+    ``window`` (earliest start, deadline; seconds of the fleet's ROS time, as ``task.v1``
+    says), ``priority`` (> 0), ``robot`` (pin to that robot),
     ``id`` (default: a fresh one)."""
 
     position: Sequence[float]
@@ -82,15 +83,13 @@ class TaskRequest:
                            else task_id(self.id))
 
     def encode(self) -> str:
-        """The ``task.v1`` text of this one task; requirements, duration and window
-        travel as metadata until the fleet's task schema carries them."""
+        """The ``task.v1`` text of this one task."""
         assert self.id is not None  # set in __post_init__
-        task = Task(self.id, (self.position[0], self.position[1]), 0.0, self.robot)
-        extra = {key: value for key, value in (
-            ("requires", list(self.requires)), ("duration", self.duration),
-            ("window", None if self.window is None else list(self.window))) if value}
-        return wire.encode_tasks([task], priority=None if self.priority is None
-                                 else {self.id: self.priority}, metadata={self.id: extra})
+        window = NO_WINDOW if self.window is None else (self.window[0], self.window[1])
+        task = Task(self.id, (self.position[0], self.position[1]), 0.0,
+                    frozenset(self.requires), self.duration or 0.0, window,
+                    1.0 if self.priority is None else self.priority, robot=self.robot)
+        return wire.encode_tasks([task])
 
 
 def control(robot: int, action: str, policy: str = "reassign") -> wire.RobotControl:

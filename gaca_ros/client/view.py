@@ -5,8 +5,9 @@ topic (``task_status.v1``, several robots per task), its own state on the state 
 its events on the event topic. :class:`FleetView` turns those into one answer per task
 and per robot, the answer of ``gaca task status``, ``gaca robots`` and the dashboard: a
 task's status is its first final word (done, cancelled), else the newest word of a robot
-that holds it (assigned, active), else pending; a robot is lost when an event says so
-after its last state.
+that holds it (assigned, active), else unassignable when an epoch found nobody able to do
+it, else pending; a robot is lost when an event says so after its last state, and its
+capabilities are what its epoch start reports said.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from gaca_ros.core.online.robot import RobotState
-from gaca_ros.core.online.scenario import Point, Task
+from gaca_ros.core.online.scenario import Point, Profile, Task
 from gaca_ros.wire.fleet import TaskStatus
 
 #: Statuses that end a task.
@@ -74,6 +75,8 @@ class FleetView:
     _positions: dict[str, Point] = field(default_factory=dict)
     _states: dict[int, RobotState] = field(default_factory=dict)
     _lost: dict[int, float] = field(default_factory=dict)
+    _profiles: dict[int, Profile] = field(default_factory=dict)
+    _unassignable: dict[str, float] = field(default_factory=dict)  # task -> when said
     events: deque[dict[str, Any]] = field(default_factory=lambda: deque(maxlen=EVENT_MEMORY))
 
     # ------------------------------------------------------------------ inputs
@@ -102,6 +105,8 @@ class FleetView:
         self._states[state.sender] = state
         for task in state.knowledge.tasks.values():
             self._positions.setdefault(task.id, task.position)
+        for report in state.reports.values():
+            self._profiles[report.robot] = report.profile
         self.version += 1
 
     def event(self, by: int, record: dict[str, Any]) -> None:
@@ -109,28 +114,42 @@ class FleetView:
         if record.get("event") == "robot_lost":
             robot = int(record["robot"])
             self._lost[robot] = max(self._lost.get(robot, -math.inf), float(record["time"]))
+        elif record.get("event") == "unassignable":
+            task = str(record["task"])
+            self._unassignable[task] = max(self._unassignable.get(task, -math.inf),
+                                           float(record["time"]))
         self.events.append({**record, "by": by})
         self.version += 1
 
     # ----------------------------------------------------------------- answers
     def task(self, task_id: str) -> TaskInfo | None:
         word = self._words.get(task_id)
-        if word is None:
+        said = self._unassignable.get(task_id)
+        if word is None and said is None:
             return None
-        done = word.status == "done"
-        return TaskInfo(task_id, word.status, word.robot, None, word.time if done else None,
+        if word is None or (word.status == "pending" and said is not None
+                            and said >= word.time):
+            assert said is not None
+            return TaskInfo(task_id, "unassignable", None, None, None,
+                            self._positions.get(task_id), said)
+        finish = word.finish if word.finish is not None else \
+            word.time if word.status == "done" else None
+        return TaskInfo(task_id, word.status, word.robot, word.expected_finish, finish,
                         self._positions.get(task_id), word.time)
 
     def tasks(self) -> list[TaskInfo]:
         """Every task some robot spoke of, by id."""
-        return [info for info in map(self.task, sorted(self._words)) if info is not None]
+        ids = sorted(set(self._words) | set(self._unassignable))
+        return [info for info in map(self.task, ids) if info is not None]
 
     def robot(self, robot_id: int) -> RobotInfo | None:
         state = self._states.get(robot_id)
         if state is None:
             return None
         lost = self._lost.get(robot_id, -math.inf) > state.time
-        return RobotInfo(robot_id, state.position, state.route, (),
+        profile = self._profiles.get(robot_id)
+        return RobotInfo(robot_id, state.position, state.route,
+                         () if profile is None else tuple(sorted(profile.capabilities)),
                          "lost" if lost else state.mode, state.time)
 
     def robots(self) -> list[RobotInfo]:
