@@ -180,3 +180,25 @@ def test_the_view_keeps_each_tasks_last_holder_and_the_snapshot_draws_routes():
     assert snap["robots"][0]["points"] == [[1.0, 1.0], [3.0, 4.0]]
     assert {t["id"]: t["status"] for t in snap["tasks"]} == {"a": "assigned", "b": "cancelled"}
     assert snap["map"]["occupied"] == [[0, 1]] and snap["events"][0]["time"] == 6.0
+
+
+def test_a_drain_between_a_round_and_its_states_takes_no_new_work_at_any_round():
+    """The operator's word may come at any moment: between a robot's tick and the states
+    of that round too, in the round that ends the epoch (the robot then takes the epoch's
+    routes effect before it can leave it). It must keep nothing new either way."""
+    for drained_at in range(8):
+        robots = fleet(3, TASKS)
+        now, k = 0.0, 0
+        while now < 3.0:
+            states = [wire.decode_state(wire.encode_state(r.tick(now))) for r in robots]
+            if robots[1].phase in ("alloc", "gather") or k:
+                if k == drained_at:
+                    robots[1].set_mode("draining", now)
+                k += 1
+            for robot in robots:
+                robot.receive(states, now)
+            now += ROUND
+        assert robots[1].mode == "draining" and robots[1].route() == [], drained_at
+        done = drive_all(robots, now)
+        assert sorted(t for t, _ in done) == sorted(t.id for t in TASKS), drained_at
+        assert all(r != 1 for _, r in done), drained_at

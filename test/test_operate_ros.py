@@ -33,7 +33,8 @@ slow = pytest.mark.slow
 GACA = str(Path(sys.executable).parent / "gaca")
 ROBOTS = [[0.0, 0.0], [20.0, 0.0], [0.0, 20.0], [20.0, 20.0]]
 SCENARIO = {"name": "serve", "speed": 1.0,
-            "robots": [{"id": i, "start": p} for i, p in enumerate(ROBOTS)],
+            "robots": [{"id": i, "start": p, **({"capabilities": ["lift"]} if i == 3 else {})}
+                       for i, p in enumerate(ROBOTS)],
             "tasks": [{"id": "s0", "position": [2.0, 2.0], "release": 0.0},
                       {"id": "s1", "position": [18.0, 18.0], "release": 0.0}]}
 
@@ -107,8 +108,8 @@ def test_a_serving_fleet_says_it_is_ready_on_the_callers_domain(signed):
     assert signed.ready == {"ready": True, "domain": signed.domain}
     robots = signed.lines("robots")
     assert [r["id"] for r in robots] == [0, 1, 2, 3]
-    assert all(r["state"] == "active" and len(r["pose"]) == 2 and r["capabilities"] == []
-               for r in robots)
+    assert all(r["state"] == "active" and len(r["pose"]) == 2 for r in robots)
+    assert [r["capabilities"] for r in robots] == [[], [], [], ["lift"]]
 
 
 @slow
@@ -122,6 +123,24 @@ def test_submit_wait_and_status_from_the_shell(signed):
     statuses = {s["id"]: s for s in signed.lines("task", "status")}
     assert statuses["cli-1"] == final and {"s0", "s1"} <= set(statuses)
     assert signed.lines("task", "status", "cli-1") == [final]
+
+
+@slow
+def test_a_task_that_needs_a_capability_goes_to_a_robot_that_has_it(signed, client):
+    (line,) = signed.lines("task", "submit", "--position", "1", "2", "--requires", "lift")
+    (final,) = signed.lines("task", "wait", line["id"], "--timeout", "120")
+    assert (final["status"], final["robot"]) == ("done", 3)  # robot 0 is next to it
+    nobody = client.submit((2.0, 2.0), requires=["fly"], timeout=60)
+    deadline = time.monotonic() + 120
+    while handle_status(nobody) != "unassignable" and time.monotonic() < deadline:
+        time.sleep(0.2)
+    (line,) = signed.lines("task", "status", nobody.id)
+    assert line["status"] == "unassignable" and line["robot"] is None
+
+
+def handle_status(handle: Any) -> str | None:
+    info = handle.status()
+    return None if info is None else info.status
 
 
 @slow
@@ -144,12 +163,15 @@ def test_a_task_cancelled_before_the_robot_arrives_is_never_done(signed, client)
 
 @slow
 def test_drain_reassign_gives_every_task_to_others_each_done_once(signed, client):
-    ids = [client.submit((18.0 + 0.5 * k, 1.0 + k), timeout=60).id for k in range(4)]
+    # a chain beside robot 1 (at 20, 0), seconds of driving: it holds some when drained
+    ids = [client.submit((24.0 + 4 * k, 2.0 * k), timeout=60).id for k in range(5)]
     drained = client.drain(1, "reassign", timeout=60)
-    assert drained.state == "draining"
+    assert drained.state == "draining" and drained.route == ()  # it gave everything back
     finals = [client.wait(i, timeout=180) for i in ids]
     assert all(f.status == "done" for f in finals)
-    assert all(f.robot != 1 for f in finals)
+    # robot 1 did only what it had finished before the drain took effect
+    assert all(f.robot != 1 or f.finish <= drained.time for f in finals)
+    assert any(f.robot != 1 for f in finals)
     done = Counter(e["task"] for e in client.view.events if e.get("event") == "done")
     assert all(done[i] == 1 for i in ids)
     late = client.submit((20.0, 1.0), timeout=60)  # at the drained robot's door

@@ -12,14 +12,13 @@ import argparse
 import json
 import os
 import sys
-import time
 from typing import Any, Callable
 
 from gaca_ros.cli import UsageError, require_ros
 from gaca_ros.client.requests import TaskRequest, control, task_id
 
-#: Seconds ``gaca robots`` and ``gaca task status`` listen after the first robot is heard:
-#: more than a heartbeat, so every robot's state and the status history are in.
+#: Seconds without a new robot after which ``gaca robots`` and ``gaca task status`` take the
+#: fleet as heard: more than a heartbeat, so every state and the status history are in.
 LISTEN = 1.5
 
 
@@ -111,9 +110,8 @@ def _print(line: dict[str, Any]) -> None:
 
 
 def _listen(client: Any, timeout: float) -> None:
-    """Until the fleet is heard, then :data:`LISTEN` seconds more for the rest of it."""
-    client.wait_for_fleet(timeout)
-    time.sleep(LISTEN)
+    """Until the whole fleet is heard (``FleetClient.settle``)."""
+    client.settle(timeout, quiet=LISTEN)
 
 
 def run_task(args: argparse.Namespace) -> int:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import re
 import threading
 import time
 from dataclasses import dataclass
@@ -35,6 +36,9 @@ RESEND = 1.0
 #: Default seconds a blocking call waits.
 TIMEOUT = 10.0
 _names = itertools.count()
+#: A fleet robot's node name and namespace (``fleet_robot``).
+ROBOT_NODE = "gaca_robot"
+_ROBOT_NAMESPACE = re.compile(r"/robot_(\d+)")
 
 
 class NoFleetError(TimeoutError):
@@ -177,6 +181,26 @@ class FleetClient:
         """Until a robot is heard; :class:`NoFleetError` after ``timeout``."""
         self._result(self.heard_async(), timeout)
 
+    def settle(self, timeout: float | None = TIMEOUT, quiet: float = 1.0) -> None:
+        """Until the fleet is heard, every robot on the ROS graph and in its epochs'
+        rosters has been heard and no new robot came for ``quiet`` seconds (states come at
+        the heartbeat; discovering each robot takes its time): what ``robots()`` then says
+        is the whole fleet, as far as ``timeout`` allows."""
+        started = time.monotonic()
+        self.wait_for_fleet(timeout)
+        seen: set[int] = set()
+        changed = time.monotonic()
+        while timeout is None or time.monotonic() - started < timeout:
+            on_graph = self._graph_robots()
+            with self.lock:
+                heard = {info.id for info in self.view.robots()}
+                missing = (self.view.named() | on_graph) - heard
+            if heard != seen:
+                seen, changed = heard, time.monotonic()
+            elif not missing and time.monotonic() - changed >= quiet:
+                return
+            time.sleep(0.05)
+
     # ---------------------------------------------------------- snapshots
     def task(self, task: str) -> TaskInfo | None:
         """The task's status as heard so far (None: no robot spoke of it yet)."""
@@ -265,6 +289,15 @@ class FleetClient:
                                    f"within {timeout} s")
             time.sleep(0.02)
         return future.result()
+
+    def _graph_robots(self) -> set[int]:
+        """Fleet robots whose nodes are on the ROS graph (``/robot_<id>/gaca_robot``)."""
+        out = set()
+        for name, namespace in self.node.get_node_names_and_namespaces():
+            match = _ROBOT_NAMESPACE.fullmatch(namespace)
+            if name == ROBOT_NODE and match:
+                out.add(int(match.group(1)))
+        return out
 
     def _spin(self) -> None:
         assert self._executor is not None

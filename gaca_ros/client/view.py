@@ -6,8 +6,7 @@ its events on the event topic. :class:`FleetView` turns those into one answer pe
 and per robot, the answer of ``gaca task status``, ``gaca robots`` and the dashboard: a
 task's status is its first final word (done, cancelled), else the newest word of a robot
 that holds it (assigned, active), else unassignable when an epoch found nobody able to do
-it, else pending; a robot is lost when an event says so after its last state, and its
-capabilities are what its epoch start reports said.
+it, else pending; a robot is lost when an event says so after its last state.
 """
 
 from __future__ import annotations
@@ -18,7 +17,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from gaca_ros.core.online.robot import RobotState
-from gaca_ros.core.online.scenario import Point, Profile, Task
+from gaca_ros.core.online.scenario import Point, Task
 from gaca_ros.wire.fleet import TaskStatus
 
 #: Statuses that end a task.
@@ -75,7 +74,6 @@ class FleetView:
     _positions: dict[str, Point] = field(default_factory=dict)
     _states: dict[int, RobotState] = field(default_factory=dict)
     _lost: dict[int, float] = field(default_factory=dict)
-    _profiles: dict[int, Profile] = field(default_factory=dict)
     _unassignable: dict[str, float] = field(default_factory=dict)  # task -> when said
     events: deque[dict[str, Any]] = field(default_factory=lambda: deque(maxlen=EVENT_MEMORY))
 
@@ -105,8 +103,6 @@ class FleetView:
         self._states[state.sender] = state
         for task in state.knowledge.tasks.values():
             self._positions.setdefault(task.id, task.position)
-        for report in state.reports.values():
-            self._profiles[report.robot] = report.profile
         self.version += 1
 
     def event(self, by: int, record: dict[str, Any]) -> None:
@@ -147,14 +143,18 @@ class FleetView:
         if state is None:
             return None
         lost = self._lost.get(robot_id, -math.inf) > state.time
-        profile = self._profiles.get(robot_id)
         return RobotInfo(robot_id, state.position, state.route,
-                         () if profile is None else tuple(sorted(profile.capabilities)),
-                         "lost" if lost else state.mode, state.time)
+                         tuple(sorted(state.capabilities)), "lost" if lost else state.mode,
+                         state.time)
 
     def robots(self) -> list[RobotInfo]:
         """Every robot heard, by id."""
         return [info for info in map(self.robot, sorted(self._states)) if info is not None]
+
+    def named(self) -> set[int]:
+        """Robots the heard states name in their epochs' rosters (heard or not yet)."""
+        return {r for state in self._states.values() if state.epoch is not None
+                for r in state.epoch.roster}
 
     def position(self, task_id: str) -> Point | None:
         return self._positions.get(task_id)

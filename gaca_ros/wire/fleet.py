@@ -175,6 +175,8 @@ def encode_state(state: RobotState) -> str:
             "payload": alloc.payload}}
     if state.mode != "active":  # absent means active: an unchanged fleet sends what it did
         data["mode"] = state.mode
+    if state.capabilities:
+        data["capabilities"] = sorted(state.capabilities)
     codec = default_codec()
     return codec.encode_kind("fleet_state", data, _state_ctx(data))
 
@@ -236,4 +238,4 @@ def decode_state(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> Ro
                                                      int(d["effective"][1]))
     return RobotState(d["sender"], float(d["time"]), _point(d["position"]), tuple(d["route"]),
                       knowledge, spec, effective, MappingProxyType(reports), alloc,
-                      d.get("mode", "active"))
+                      d.get("mode", "active"), frozenset(d.get("capabilities", ())))

@@ -144,6 +144,7 @@ class RobotState:
     reports: Mapping[int, StartReport] = field(default_factory=dict)
     alloc: AgentState | None = None
     mode: str = "active"  # one of MODES: whether the sender takes new work
+    capabilities: frozenset[str] = frozenset()  # the sender's, for operators (gaca robots)
 
 
 class OnlineRobot:
@@ -199,6 +200,7 @@ class OnlineRobot:
         self._freed = False  # a task done since the last epoch (room for the leftover)
         self._events: list[dict[str, Any]] = []
         self.mode = "active"  # one of MODES
+        self._policy = "reassign"  # what a draining robot gives back (DRAIN_POLICIES)
         self._pinned: dict[str, None] = {}  # tasks pinned to this robot, in order learnt
         self._peers: dict[int, RobotState] = {}  # the latest state of each peer
 
@@ -229,11 +231,17 @@ class OnlineRobot:
         if policy not in DRAIN_POLICIES:
             raise ValueError(f"policy must be one of {', '.join(DRAIN_POLICIES)}, "
                              f"got {policy!r}")
-        if mode == self.mode:
+        if mode == self.mode and policy == self._policy:
             return
-        self.mode = mode
-        if mode == "draining":
-            self._set_route(self._route[:1] if policy == "finish" else [], now)
+        self.mode, self._policy = mode, policy
+        self._set_route(self._hold(self._route), now)
+
+    def _hold(self, route: list[str]) -> list[str]:
+        """What of ``route`` this robot keeps in its mode: all of it (active, paused: for
+        later), the task in progress (draining, ``finish``) or nothing (``reassign``)."""
+        if self.mode != "draining":
+            return list(route)
+        return list(route[:1]) if self._policy == "finish" else []
 
     def pose(self, position: Point, now: float) -> None:
         """Where the robot is; at the head of the route (within tolerance) it works on it
@@ -409,7 +417,7 @@ class OnlineRobot:
         return RobotState(self.robot_id, now, self.position, tuple(self._route),
                           self._knowledge(), self.spec, self.effective,
                           MappingProxyType(dict(self._reports)) if in_epoch else {}, alloc,
-                          self.mode)
+                          self.mode, self.profile.capabilities)
 
     def _wake(self, now: float) -> None:
         """Give everything up after a silence of its own longer than the dropout.
@@ -620,6 +628,8 @@ class OnlineRobot:
         if world is None or world.homogeneous:
             self._unassignable = {}
         kept = list(self._reports[self.robot_id].kept)
+        if self.mode != "active":  # told to take no new work while the epoch ran
+            kept, allocated = self._hold(kept), []
         self._set_route([t for t in kept + allocated
                          if t not in self._done and t not in self._cancelled], now)
         for task in allocated:
