@@ -89,7 +89,8 @@ def main() -> int:
         env = {**os.environ, "ROS_DOMAIN_ID": str(lease.domain_id), "GACA_KEYSTORE": str(keys)}
         fleet = subprocess.Popen(
             [str(Path(sys.executable).parent / "gaca"), "fleet", str(tmp / "scenario.json"),
-             "--out", str(tmp / "out"), "--serve", "--time-scale", str(args.time_scale)],
+             "--out", str(tmp / "out"), "--serve", "--time-scale", str(args.time_scale),
+             "--keep-logs", str(tmp / "logs")],
             env=env, stdout=subprocess.PIPE, stderr=open(tmp / "fleet.err", "w"), text=True)
         try:
             started = time.monotonic()
@@ -105,7 +106,7 @@ def main() -> int:
             fleet.wait(timeout=300)
     summary = json.loads((tmp / "out" / "summary.json").read_text())
     print(f"whole run (the observer's count): {summary['tasks']} tasks, "
-          f"{summary['done']} done, {len(summary['lost'])} not done, "
+          f"{summary['done']} done, {len(summary['lost'])} not done when stopped, "
           f"{summary['duplicated']} duplicated, {len(summary['cancelled'])} cancelled")
     print(f"load at the end {os.getloadavg()}; fleet files in {tmp}")
     return 0
@@ -154,16 +155,21 @@ def figures(client: Any, args: argparse.Namespace, rng: Any, domain: int, keys: 
     print(f"cancel: status {cancelled.status}, later {far.status().status} (never done: "
           f"{far.status().status != 'done'})", flush=True)
 
-    victim = max(r.id for r in client.robots())
     chain = [client.submit((SIDE * 0.9, SIDE * 0.1 * k), timeout=60) for k in range(8)]
     time.sleep(1.0)
-    holding = len({r.id: r for r in client.robots()}[victim].route)
-    drained = client.drain(victim, "reassign", timeout=60)
+    holding = {r.id: len(r.route) for r in client.robots()}
+    victim = max(holding, key=lambda r: (holding[r], r))
+    try:
+        drained = client.drain(victim, "reassign", timeout=60)
+    except TimeoutError as exc:
+        print(f"drain: robot {victim} never said it drains ({exc}); it is "
+              f"{ {r.id: r for r in client.robots()}[victim].line()}", flush=True)
+        return
     finals = [h.wait(timeout=600) for h in chain]
     after = [f for f in finals if f.robot == victim and f.finish > drained.time]
-    print(f"drain: robot {victim} held {holding} task(s) when drained; {len(chain)} tasks, "
-          f"{sum(f.status == 'done' for f in finals)} done, by robot {victim} after the "
-          f"drain: {len(after)}", flush=True)
+    print(f"drain: robot {victim} held {holding[victim]} task(s) when drained; {len(chain)} "
+          f"tasks, {sum(f.status == 'done' for f in finals)} done, by robot {victim} after "
+          f"the drain: {len(after)}", flush=True)
     client.resume(victim, timeout=60)
 
     with DashboardServer(domain=domain, port=8791, keystore=keys) as board:
