@@ -24,7 +24,8 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator, AllocatorFactory
-from gaca_ros.core.online.epoch import epoch_allocator, epoch_world, left_out
+from gaca_ros.core.online.epoch import (EpochKey, StartReport, epoch_allocator, epoch_world,
+                                        left_out)
 from gaca_ros.core.online.scenario import Point, Profile, Task
 from gaca_ros.core.refine import refine_route
 from gaca_ros.core.world import OBJECTIVES, World
@@ -37,8 +38,6 @@ MODES = ("active", "paused", "draining")
 #: What a draining robot gives back: ``reassign`` everything, ``finish`` all but the task
 #: in progress (which it finishes).
 DRAIN_POLICIES = ("reassign", "finish")
-#: (number, proposer): the order in which epochs supersede each other.
-EpochKey = tuple[int, int]
 
 
 @dataclass(frozen=True)
@@ -94,19 +93,6 @@ class EpochSpec:
     @property
     def key(self) -> EpochKey:
         return (self.number, self.proposer)
-
-
-@dataclass(frozen=True)
-class StartReport:
-    """A roster member's epoch start: where its new route begins and what it keeps, when
-    it is free there (``ready``, its clock) and what it can do (``profile``)."""
-
-    robot: int
-    start: Point
-    kept: tuple[str, ...]
-    done: tuple[str, ...]  # epoch tasks the reporter knew done or cancelled
-    ready: float = 0.0
-    profile: Profile = Profile()
 
 
 #: Builds an epoch's world from (epoch key, start reports, free tasks, objective); lets an
@@ -380,6 +366,11 @@ class OnlineRobot:
 
     def task(self, task_id: str) -> Task:
         return self._tasks[task_id]
+
+    def peers(self, now: float) -> tuple[int, ...]:
+        """The robots it counts alive at ``now``, itself included (no loss is announced
+        here): what its status shows, so a start-up can wait until robots hear each other."""
+        return tuple(sorted(self._alive(now, announce=False)))
 
     @property
     def rounds(self) -> int:

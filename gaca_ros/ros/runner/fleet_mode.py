@@ -4,15 +4,13 @@
 namespace (the project's :mod:`~gaca_ros.ros.runner.netns`; DDS never leaves the machine) and
 starts, under the project's :class:`~gaca_ros.ros.runner.supervise.Supervisor`, the simulated
 fleet (which starts the robot processes, see :mod:`gaca_ros.ros.nodes.fleet_sim`), the task
-feeder and the observer. The run ends when the observer has seen every task done (or its deadline
-pass); every process is then stopped, also on Ctrl-C, SIGTERM or a failure. What the
-observer saw becomes ``events.jsonl``, ``summary.json`` and the figures of ``gaca online``
-(:mod:`.report`), beside the in-process online run of the same scenario.
+feeder and the observer. The run ends when the observer has seen every task done (or its
+deadline pass; a serving fleet, ``serve``: when interrupted); every process is then stopped.
+What the observer saw becomes ``gaca online``'s outputs (:mod:`.report`), beside the
+in-process online run of the same scenario.
 
 The fleet is signed unless told otherwise: without a ``keystore`` (and not ``insecure``)
-:func:`run_fleet` creates one for the run in its run directory (docs/trust.md). A serving
-fleet (``serve``) runs in the caller's namespace and domain until interrupted, and takes
-tasks from clients there (:mod:`gaca_ros.client`).
+:func:`run_fleet` creates one for the run in its run directory (docs/trust.md).
 More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.runner.fleet_mode``.
 """
 
