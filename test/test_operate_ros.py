@@ -315,3 +315,37 @@ def test_bad_input_is_refused_with_the_field_named(args, field):
                           check=False)
     assert done.returncode == 2 and field in done.stderr, done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_a_fleet_robot_takes_a_signed_control_for_itself_only(ros_context, tmp_path):
+    """The node only wires the rule: a signed word for this robot changes its mode and
+    goes out at once in a state; one for another robot, or unsigned, changes nothing."""
+    from geometry_msgs.msg import PoseStamped
+    from rclpy.parameter import Parameter
+    from std_msgs.msg import String
+
+    from gaca_ros.ros.nodes.fleet_robot import FleetRobotNode
+    from gaca_ros.wire import fleet as wire
+    from gaca_ros.wire.trust import Keystore, Trust
+
+    keys = Keystore.load(create_keystore(tmp_path / "keys", robots=2))
+    node = FleetRobotNode(0, context=ros_context, parameter_overrides=[
+        Parameter("keystore", value=str(keys.directory))])
+    sent: list[str] = []
+    node._state_pub.publish = lambda msg: sent.append(msg.data)
+    try:
+        pose = PoseStamped()
+        pose.header.frame_id = "map"
+        node._on_pose(pose)
+        source = Trust(keys, "task_source/0")
+        drain = wire.encode_control(wire.RobotControl(0, "drain", "finish"))
+        node._on_control(String(data=drain))  # unsigned
+        node._on_control(String(data=source.seal(wire.encode_control(
+            wire.RobotControl(1, "pause")))))  # another robot's
+        assert node.robot.mode == "active" and node.dropped == {"unauthenticated": 1}
+        before = len(sent)
+        node._on_control(String(data=source.seal(drain)))
+        assert node.robot.mode == "draining" and len(sent) == before + 1
+        assert wire.decode_state(Trust(keys, "robot/1").open(sent[-1])[1]).mode == "draining"
+    finally:
+        node.destroy_node()

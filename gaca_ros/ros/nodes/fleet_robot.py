@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from collections import Counter, deque
 from functools import lru_cache
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import rclpy
 from geometry_msgs.msg import PoseStamped
@@ -184,23 +184,23 @@ class FleetRobotNode(Node):
             return
         self._input("tasks", tasks)
 
-    def _on_cancel(self, msg: String) -> None:
+    def _opened(self, msg: String, kind: str, decode: Callable[..., Any]) -> Any:
+        """``decode`` of a task source's ``kind`` message, or None (rejected, counted)."""
         try:
-            ids = wire.decode_cancel(self.trust.open_as(msg.data, "cancel"),
-                                     max_bytes=self.params.max_message_bytes)
+            return decode(self.trust.open_as(msg.data, kind),
+                          max_bytes=self.params.max_message_bytes)
         except (CodecError, TrustError) as exc:
-            self._reject("cancel", exc)
-            return
-        self._input("cancel", ids)
+            self._reject(kind.replace("_", " "), exc)
+            return None
+
+    def _on_cancel(self, msg: String) -> None:
+        ids = self._opened(msg, "cancel", wire.decode_cancel)
+        if ids is not None:
+            self._input("cancel", ids)
 
     def _on_control(self, msg: String) -> None:
-        try:
-            control = wire.decode_control(self.trust.open_as(msg.data, "robot_control"),
-                                          max_bytes=self.params.max_message_bytes)
-        except (CodecError, TrustError) as exc:
-            self._reject("robot control", exc)
-            return
-        if control.robot == self.robot_id:
+        control = self._opened(msg, "robot_control", wire.decode_control)
+        if control is not None and control.robot == self.robot_id:
             self._input("control", control)
 
     def _on_goal(self, msg: PoseStamped) -> None:
