@@ -349,3 +349,10 @@ def test_a_fleet_robot_takes_a_signed_control_for_itself_only(ros_context, tmp_p
         assert wire.decode_state(Trust(keys, "robot/1").open(sent[-1])[1]).mode == "draining"
     finally:
         node.destroy_node()
+
+
+def test_a_keystore_that_cannot_be_read_is_bad_input(tmp_path):
+    env = {**os.environ, "GACA_KEYSTORE": str(tmp_path / "nowhere")}
+    done = subprocess.run([GACA, "robots", "--timeout", "1"], env=env, capture_output=True,
+                          text=True, timeout=120, check=False)
+    assert done.returncode == 2 and "keystore" in done.stderr and "Traceback" not in done.stderr

@@ -17,6 +17,7 @@ import json
 import os
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from gaca_ros.cli import UsageError, require_ros
 from gaca_ros.cli.online import DEFAULTS, check_out_dir
@@ -24,6 +25,9 @@ from gaca_ros.core.online.robot import OnlineSettings
 from gaca_ros.core.online.scenario import load_scenario
 from gaca_ros.lab.online_eval import OUTPUT_FILES
 from gaca_ros.ros.protocol.fleet_params import parse_cancels
+
+if TYPE_CHECKING:
+    from gaca_ros.dashboard.server import DashboardServer
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -142,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
     return 1 if failed else 0
 
 
-def serve_options(args: argparse.Namespace) -> dict[str, object]:
+def serve_options(args: argparse.Namespace) -> dict[str, Any]:
     """Isolation, domain and keys of the run: a serving fleet lives in the caller's
     namespace (isolation none) and domain (--domain, else $ROS_DOMAIN_ID), and is signed
     as the caller's shell is: --keystore, else $GACA_KEYSTORE, else insecure, so that the
@@ -159,7 +163,7 @@ def serve_options(args: argparse.Namespace) -> dict[str, object]:
         except ValueError:
             raise UsageError(f"ROS_DOMAIN_ID must be an integer, got "
                              f"{os.environ['ROS_DOMAIN_ID']!r}") from None
-    keys: dict[str, object] = {"keystore": args.keystore, "insecure": args.insecure}
+    keys: dict[str, Any] = {"keystore": args.keystore, "insecure": args.insecure}
     if args.keystore is None and not args.insecure:
         from gaca_ros.wire.trust import keystore_directory
 
@@ -184,14 +188,14 @@ class Dashboards:
         from gaca_ros.dashboard.server import DEFAULT_PORT
 
         self.port = DEFAULT_PORT if args.port is None else args.port
-        self.server = None
+        self.server: DashboardServer | None = None
 
     def start(self, domain: int) -> None:
         from gaca_ros.dashboard.server import DashboardServer
 
-        self.server = DashboardServer(domain=domain, port=self.port)
-        self.server.start()
-        print(f"dashboard on {self.server.url}", file=sys.stderr, flush=True)
+        server = self.server = DashboardServer(domain=domain, port=self.port)
+        server.start()
+        print(f"dashboard on {server.url}", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         if self.server is not None:

@@ -47,13 +47,13 @@ def observed_run(scenario: Scenario, observed: dict[str, Any], algorithm: str) -
     # confirmed it) is known from the robots' events: released when first spoken of,
     # where it was done
     known |= {t.id for t in extra}
-    first: dict[str, float] = {}
+    spoken: dict[str, float] = {}
     for e in observed["events"]:
         if "task" in e and e["task"] not in known:
-            first.setdefault(e["task"], e["time"])
+            spoken.setdefault(e["task"], e["time"])
     for e in observed["events"]:
-        if e["event"] == "done" and e["task"] in first:
-            extra += (Task(e["task"], tuple(e["position"]), first.pop(e["task"])),)
+        if e["event"] == "done" and e["task"] in spoken:
+            extra += (Task(e["task"], tuple(e["position"]), spoken.pop(e["task"])),)
     # tasks from anyone (an operator, an RViz goal) are tasks of this run too
     scenario = replace(scenario, tasks=scenario.tasks + extra)
     return OnlineRun(scenario, f"{algorithm}-{LABEL}", list(observed["events"]), bodies,
