@@ -152,10 +152,8 @@ def serve_options(args: argparse.Namespace) -> dict[str, Any]:
     as the caller's shell is: --keystore, else $GACA_KEYSTORE, else insecure, so that the
     clients started there are heard."""
     if not args.serve:
-        if args.domain is not None:
-            raise UsageError("--domain needs --serve (a fleet in its own namespace leases one)")
         return {"isolation": args.isolation or "auto", "keystore": args.keystore,
-                "insecure": args.insecure}
+                "insecure": args.insecure, "domain": args.domain}
     domain = args.domain
     if domain is None and os.environ.get("ROS_DOMAIN_ID", "").strip():
         try:
