@@ -55,12 +55,13 @@ def pct(values: list[float], q: float) -> float:
     return ordered[min(len(ordered) - 1, int(round(q * (len(ordered) - 1))))]
 
 
-def scenario(robots: int) -> dict[str, Any]:
-    """Robots on a grid over the square; robot 0 alone has 'lift'."""
+def scenario(robots: int, lift: bool) -> dict[str, Any]:
+    """Robots on a grid over the square; with ``lift``, robot 0 alone has 'lift' (every
+    epoch is then a heterogeneous one)."""
     side = int(robots ** 0.5 + 0.999)
     return {"name": "ops", "speed": 1.0,
             "robots": [{"id": i, "start": [SIDE * (i % side) / side, SIDE * (i // side) / side],
-                        **({"capabilities": ["lift"]} if i == 0 else {})}
+                        **({"capabilities": ["lift"]} if lift and i == 0 else {})}
                        for i in range(robots)],
             "tasks": [{"id": "warmup", "position": [1.0, 1.0], "release": 0.0}]}
 
@@ -72,6 +73,8 @@ def main() -> int:
     parser.add_argument("--burst", type=int, default=200)
     parser.add_argument("--burst-seconds", type=float, default=10.0)
     parser.add_argument("--time-scale", type=float, default=10.0)
+    parser.add_argument("--lift", action="store_true",
+                        help="robot 0 has 'lift' and every fifth task requires it")
     args = parser.parse_args()
     print(f"isolation {isolate_current_thread()}, load {os.getloadavg()}", flush=True)
 
@@ -83,7 +86,7 @@ def main() -> int:
 
     rng = random.Random(0)
     tmp = Path(tempfile.mkdtemp(prefix="gaca-bench-ops-"))
-    (tmp / "scenario.json").write_text(json.dumps(scenario(args.robots)))
+    (tmp / "scenario.json").write_text(json.dumps(scenario(args.robots, args.lift)))
     keys = create_keystore(tmp / "keys", robots=args.robots)
     with DomainLease() as lease:
         env = {**os.environ, "ROS_DOMAIN_ID": str(lease.domain_id), "GACA_KEYSTORE": str(keys)}
@@ -120,7 +123,7 @@ def figures(client: Any, args: argparse.Namespace, rng: Any, domain: int, keys: 
 
     latencies, capable = [], 0
     for k in range(args.tasks):
-        needs = ["lift"] if k % 5 == 0 else []
+        needs = ["lift"] if args.lift and k % 5 == 0 else []
         sent = time.monotonic()
         future = client.submit_async(point(), requires=needs)
         handle = wait("the confirmation", lambda f=future: f.done() and f.result(), 60)
