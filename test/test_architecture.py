@@ -118,11 +118,16 @@ def test_every_import_of_the_package_names_a_module_that_exists() -> None:
     assert missing == []
 
 
+def in_cli(module: str) -> bool:
+    """``gaca_ros.cli`` or a module of it (not ``gaca_ros.client``, which merely starts so)."""
+    return module == "gaca_ros.cli" or module.startswith("gaca_ros.cli.")
+
+
 def test_only_the_command_line_imports_the_command_line() -> None:
     offenders = sorted(f"{name} imports {dep}" for name, deps in GRAPH.items()
-                       if not name.startswith("gaca_ros.cli") for dep in deps
-                       if dep.startswith("gaca_ros.cli"))
+                       if not in_cli(name) for dep in deps if in_cli(dep))
     assert offenders == []
+    assert not in_cli("gaca_ros.client.view") and in_cli("gaca_ros.cli.fleet")
 
 
 def test_the_core_imports_only_the_core() -> None:

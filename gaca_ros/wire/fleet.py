@@ -1,6 +1,7 @@
 """Fleet-mode messages <-> core types, through the one codec and the schema files.
 
-Pure (no rclpy): ``task.v1`` (tasks announced by anyone), ``cancel.v1``, ``task_status.v1``
+Pure (no rclpy): ``task.v1`` (tasks announced by anyone), ``cancel.v1``,
+``robot_control.v1`` (an operator pauses, resumes or drains a robot), ``task_status.v1``
 (what robots say about each task), ``fleet_state.v1`` (an
 :class:`~gaca_ros.core.online.RobotState`, robot -> robots) and ``fleet_event.v1`` (a robot's
 online events, for observers and bags). Every decoder raises
@@ -46,7 +47,10 @@ class TaskStatus:
 def _task_item(task: Task) -> dict[str, Any]:
     """A task's id, position and non-default fields, as ``task.v1`` and the knowledge of
     ``fleet_state.v1`` carry them."""
-    return {"id": task.id, "position": [float(v) for v in task.position], **task.fields()}
+    item = {"id": task.id, "position": [float(v) for v in task.position], **task.fields()}
+    if task.robot is not None:
+        item["robot"] = int(task.robot)
+    return item
 
 
 def _task_of(item: Mapping[str, Any], release: float) -> Task:
@@ -57,7 +61,7 @@ def _task_of(item: Mapping[str, Any], release: float) -> Task:
     except WorldError as exc:
         raise CodecError("schema", str(exc)) from None
     return Task(item["id"], _point(item["position"]), release, requires, duration, window,
-                priority)
+                priority, item.get("robot"))
 
 
 def encode_tasks(tasks: Sequence[Task]) -> str:
@@ -69,7 +73,7 @@ def encode_tasks(tasks: Sequence[Task]) -> str:
 def decode_tasks(text: str | bytes, *, now: float,
                  max_bytes: int = DEFAULT_MAX_BYTES) -> list[Task]:
     """The tasks of a ``task.v1`` message, released at ``now`` (the receiver's time: when it
-    learnt them); ``metadata`` is accepted and ignored."""
+    learnt them); ``robot`` pins a task; ``metadata`` is accepted and ignored."""
     data = default_codec().decode_kind("task", text, max_bytes=max_bytes)
     ids = [item["id"] for item in data["tasks"]]
     if len(set(ids)) != len(ids):
@@ -83,6 +87,32 @@ def encode_cancel(ids: Sequence[str]) -> str:
 
 def decode_cancel(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> list[str]:
     return list(default_codec().decode_kind("cancel", text, max_bytes=max_bytes)["ids"])
+
+
+@dataclass(frozen=True)
+class RobotControl:
+    """An operator's word on robot ``robot`` (``msg_schemas/robot_control.v1.json``)."""
+
+    robot: int
+    action: str  # pause | resume | drain
+    policy: str = "reassign"
+
+    @property
+    def mode(self) -> str:
+        """The robot mode the action asks for (``OnlineRobot.set_mode``)."""
+        return {"pause": "paused", "resume": "active", "drain": "draining"}[self.action]
+
+
+def encode_control(control: RobotControl) -> str:
+    data: dict[str, Any] = {"robot": int(control.robot), "action": control.action}
+    if control.action == "drain":
+        data["policy"] = control.policy
+    return default_codec().encode_kind("robot_control", data)
+
+
+def decode_control(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> RobotControl:
+    d = default_codec().decode_kind("robot_control", text, max_bytes=max_bytes)
+    return RobotControl(d["robot"], d["action"], d.get("policy", "reassign"))
 
 
 # ------------------------------------------------------------------------ status
@@ -148,6 +178,10 @@ def encode_state(state: RobotState) -> str:
         data["vouch"] = {"doing": state.vouch.doing,
                          "heard": [{"robot": int(robot), "time": float(time)}
                                    for robot, time in sorted(state.vouch.heard.items())]}
+    if state.mode != "active":  # absent means active: an unchanged fleet sends what it did
+        data["mode"] = state.mode
+    if state.capabilities:
+        data["capabilities"] = sorted(state.capabilities)
     codec = default_codec()
     return codec.encode_kind("fleet_state", data, _state_ctx(data))
 
@@ -220,4 +254,5 @@ def decode_state(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> Ro
     vouch = None if v is None else Vouch(v["doing"], MappingProxyType(
         {item["robot"]: float(item["time"]) for item in v["heard"]}))
     return RobotState(d["sender"], float(d["time"]), _point(d["position"]), tuple(d["route"]),
-                      knowledge, spec, effective, MappingProxyType(reports), alloc, vouch)
+                      knowledge, spec, effective, MappingProxyType(reports), alloc, vouch,
+                      d.get("mode", "active"), frozenset(d.get("capabilities", ())))

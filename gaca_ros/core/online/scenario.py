@@ -40,7 +40,8 @@ class ScenarioError(WorldError):
 @dataclass(frozen=True)
 class Task:
     """A task: a stable id (unique in its scenario), a position, the time it is known and
-    the heterogeneous fields (``window`` in absolute time, ``inf``: no deadline)."""
+    the heterogeneous fields (``window`` in absolute time, ``inf``: no deadline); ``robot``:
+    pinned to that robot (an operator's direct assignment, never auctioned)."""
 
     id: str
     position: Point
@@ -49,6 +50,7 @@ class Task:
     duration: float = 0.0
     window: tuple[float, float] = NO_WINDOW
     priority: float = 1.0
+    robot: int | None = None
 
     @property
     def plain(self) -> bool:

@@ -21,7 +21,7 @@ import math
 import time
 from collections import Counter, deque
 from functools import lru_cache
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 import rclpy
@@ -144,6 +144,8 @@ class FleetRobotNode(Node):
         self.create_subscription(pose_type, p.pose_topic, self._on_pose, qos.sensor_reader())
         self.create_subscription(String, topics.FLEET_TASKS, self._on_tasks, qos.tasks())
         self.create_subscription(String, topics.FLEET_CANCEL, self._on_cancel, qos.tasks())
+        self.create_subscription(String, topics.FLEET_ROBOT_CONTROL, self._on_control,
+                                 qos.tasks())
         self.create_subscription(PoseStamped, topics.GOAL_POSE, self._on_goal, qos.tasks())
         self.create_subscription(String, topics.FLEET_STATE, self._on_state,
                                  qos.state(fleet_size=STATE_FLEET))
@@ -234,14 +236,24 @@ class FleetRobotNode(Node):
             return
         self._input("tasks", tasks)
 
-    def _on_cancel(self, msg: String) -> None:
+    def _opened(self, msg: String, kind: str, decode: Callable[..., Any]) -> Any:
+        """``decode`` of a task source's ``kind`` message, or None (rejected, counted)."""
         try:
-            ids = wire.decode_cancel(self.trust.open_as(msg.data, "cancel"),
-                                     max_bytes=self.params.max_message_bytes)
+            return decode(self.trust.open_as(msg.data, kind),
+                          max_bytes=self.params.max_message_bytes)
         except (CodecError, TrustError) as exc:
-            self._reject("cancel", exc)
-            return
-        self._input("cancel", ids)
+            self._reject(kind.replace("_", " "), exc)
+            return None
+
+    def _on_cancel(self, msg: String) -> None:
+        ids = self._opened(msg, "cancel", wire.decode_cancel)
+        if ids is not None:
+            self._input("cancel", ids)
+
+    def _on_control(self, msg: String) -> None:
+        control = self._opened(msg, "robot_control", wire.decode_control)
+        if control is not None and control.robot == self.robot_id:
+            self._input("control", control)
 
     def _on_goal(self, msg: PoseStamped) -> None:
         if self.trust.enabled:  # a PoseStamped carries no seal: anyone could have sent it
@@ -273,6 +285,10 @@ class FleetRobotNode(Node):
                 if task.id not in self._announced:
                     self._announced.add(task.id)
                     self._status(task.id, "pending", None, None, now)
+        elif kind == "control":
+            self.robot.set_mode(item.mode, now, item.policy)
+            self.get_logger().info(f"robot {self.robot_id}: {item.mode} ({item.action})")
+            self._publish(self.robot.announce(now))  # the fleet learns it at once
         else:
             for task_id in item:
                 self.robot.task_cancelled(task_id, now)
@@ -395,7 +411,7 @@ class FleetRobotNode(Node):
     def _show(self, now: float) -> None:
         robot = self.robot
         assert robot is not None
-        route = tuple(robot.route())
+        route = tuple(robot.driving())
         stamp = self.get_clock().now().to_msg()
         # on every change, and now and then (late subscribers, a bag); not on every pose,
         # which would be a message storm between the robot and its driver. Without a map a
