@@ -330,7 +330,7 @@ def test_a_fleet_robot_takes_a_signed_control_for_itself_only(ros_context, tmp_p
 
     keys = Keystore.load(create_keystore(tmp_path / "keys", robots=2))
     node = FleetRobotNode(0, context=ros_context, parameter_overrides=[
-        Parameter("keystore", value=str(keys.directory))])
+        Parameter("keystore", value=str(keys.directory)), Parameter("fleet_size", value=2)])
     sent: list[str] = []
     node._state_pub.publish = lambda msg: sent.append(msg.data)
     try:
