@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections import deque
 from functools import lru_cache
-from typing import Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -104,15 +104,29 @@ def components(adj: Adjacency) -> list[list[int]]:
 @lru_cache(maxsize=256)
 def _components(adj: Adjacency) -> tuple[tuple[int, ...], ...]:
     """Cached: every agent of a team asks the same question about the same graph."""
-    seen: set[int] = set()
-    out: list[tuple[int, ...]] = []
+    return tuple(tuple(comp) for comp in connected_components(adj))
+
+
+def connected_components(adj: Sequence[Iterable[int]]) -> list[list[int]]:
+    """Connected components of the undirected graph whose vertex ``v`` has the neighbours
+    ``adj[v]``: each sorted, ordered by their smallest vertex (uncached, for graphs built
+    once, such as GACA's task groups and its consensus conflicts)."""
+    seen = [False] * len(adj)
+    out: list[list[int]] = []
     for start in range(len(adj)):
-        if start in seen:
+        if seen[start]:
             continue
-        comp = tuple(v for v, d in enumerate(hop_distances(adj, start)) if d >= 0)
-        seen.update(comp)
-        out.append(comp)
-    return tuple(out)
+        stack, comp = [start], []
+        seen[start] = True
+        while stack:
+            v = stack.pop()
+            comp.append(v)
+            for u in adj[v]:
+                if not seen[u]:
+                    seen[u] = True
+                    stack.append(u)
+        out.append(sorted(comp))
+    return out
 
 
 def is_connected(adj: Adjacency) -> bool:

@@ -20,6 +20,7 @@ import numpy as np
 from gaca_ros.core.gaca.actions import Action
 from gaca_ros.core.gaca.allocation import Allocation, path_length
 from gaca_ros.core.gaca.config import GacaConfig
+from gaca_ros.core.topology import connected_components
 from gaca_ros.core.world import World
 
 CONFLICT_TYPES = ("claim", "prerequisite", "donation", "ordering")
@@ -215,22 +216,7 @@ def conflict_components(proposals: list[Proposal]) -> list[list[Proposal]]:
         if conflict_types(by_sender[a], by_sender[b]):
             adj[a].append(b)
             adj[b].append(a)
-    seen = [False] * len(by_sender)
-    comps: list[list[Proposal]] = []
-    for start in range(len(by_sender)):
-        if seen[start]:
-            continue
-        stack, comp = [start], []
-        seen[start] = True
-        while stack:
-            v = stack.pop()
-            comp.append(v)
-            for u in adj[v]:
-                if not seen[u]:
-                    seen[u] = True
-                    stack.append(u)
-        comps.append([by_sender[v] for v in sorted(comp)])
-    return comps
+    return [[by_sender[v] for v in comp] for comp in connected_components(adj)]
 
 
 def select_winners(component: list[Proposal], world: World, config: GacaConfig,

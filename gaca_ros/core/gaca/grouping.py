@@ -14,6 +14,8 @@ from collections import defaultdict
 
 import numpy as np
 
+from gaca_ros.core.topology import connected_components
+
 Edge = tuple[int, int]
 
 
@@ -76,32 +78,13 @@ def resolve_conflicts(edges: set[Edge], dist: np.ndarray) -> set[Edge]:
                 adj[v].add(u)
 
 
-def _components(n: int, adj: list[set[int]]) -> list[list[int]]:
-    seen = [False] * n
-    comps: list[list[int]] = []
-    for start in range(n):
-        if seen[start]:
-            continue
-        stack, comp = [start], []
-        seen[start] = True
-        while stack:
-            v = stack.pop()
-            comp.append(v)
-            for u in adj[v]:
-                if not seen[u]:
-                    seen[u] = True
-                    stack.append(u)
-        comps.append(sorted(comp))
-    return comps
-
-
 def open_loops(edges: set[Edge], dist: np.ndarray) -> set[Edge]:
     """Step 3: in every closed loop (a component where all degrees are two) remove the
     heaviest edge, leaving an open path with two distinct endpoints."""
     n = dist.shape[0]
     edges = set(edges)
     adj = _adjacency(n, edges)
-    for comp in _components(n, adj):
+    for comp in connected_components(adj):
         if len(comp) >= 3 and all(len(adj[v]) == 2 for v in comp):
             loop = {_edge(v, u) for v in comp for u in adj[v]}
             edges.discard(max(loop, key=lambda e: (dist[e[0], e[1]], -e[0], -e[1])))
@@ -119,7 +102,7 @@ def paths_from_edges(n: int, edges: set[Edge]) -> list[list[int]]:
     if any(d > 2 for d in degree.values()):
         raise ValueError("graph still has a vertex of degree > 2; run resolve_conflicts")
     routes: list[list[int]] = []
-    for comp in _components(n, adj):
+    for comp in connected_components(adj):
         ends = [v for v in comp if degree[v] <= 1]
         if not ends:
             raise ValueError(f"component {comp} is a closed loop; run open_loops")
