@@ -21,6 +21,7 @@ gaca_coordinator:
     world_timeout: 60.0
     oracle_timeout: 300.0
     summary_path: ""
+    started_path: ""
     run_id: ""
     keystore: ""
     max_agents: 1000

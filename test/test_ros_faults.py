@@ -15,6 +15,7 @@ import importlib.util
 import random
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 
@@ -31,7 +32,9 @@ from gaca_ros.ros.protocol import params
 from gaca_ros.ros.nodes.coordinator import Job, job_run
 from gaca_ros.ros.runner.experiment import FleetConfig, run_ros_experiment
 from gaca_ros.ros.protocol.faults import FaultInjector, FaultSettings
+from gaca_ros.ros.runner import supervise
 from gaca_ros.ros.runner.spec import FaultPlan, fleet_nodes, parse_fault
+from gaca_ros.ros.runner.supervise import FleetProcess, Supervisor
 from gaca_ros.ros.protocol.rounds import Outcome, RoundSync, RoundTiming, start_world
 
 WORLD = random_world(5, 10, seed=1, name="faults")
@@ -252,6 +255,38 @@ def test_the_injector_crashes_before_publishing_the_planned_round():
 
 # ----------------------------------------------------------- fault plans, CLI
 
+def test_a_late_robot_starts_its_delay_after_the_work_began_however_long_start_up_took(
+        monkeypatch, tmp_path):
+    """``late`` counts from the coordinator's first world, not from the spawn: a fleet that
+    took 30 s to start still gets its late robot mid-world (a fake clock and processes)."""
+    clock, began, started = [100.0], [False], []
+
+    class Running:
+        def poll(self):
+            return None
+
+    def fake_start(spec, **_):
+        started.append((spec.label, clock[0]))
+        return FleetProcess(spec, Running(), tmp_path / f"{spec.label}.log", None)
+
+    monkeypatch.setattr(supervise, "start_node", fake_start)
+    monkeypatch.setattr(supervise, "time", SimpleNamespace(monotonic=lambda: clock[0]))
+    specs = fleet_nodes(robots=4, faults=FaultPlan(late={3: 2.0}))
+    sup = Supervisor(specs, [], run_dir=tmp_path, env={}, placement=lambda spec: None,
+                     work_began=lambda: began[0])
+    assert "robot_3" not in [label for label, _ in started]
+    for clock[0] in (110.0, 130.0):  # start-up: no world yet, however long it takes
+        sup._check(clock[0])
+    assert "robot_3" not in [label for label, _ in started]
+    began[0] = True
+    for clock[0] in (131.0, 132.9):
+        sup._check(clock[0])
+    assert "robot_3" not in [label for label, _ in started]
+    clock[0] = 133.1
+    sup._check(clock[0])
+    assert started[-1] == ("robot_3", 133.1) and sup.processes[-1].spec.label == "coordinator"
+
+
 def test_fault_plans_give_faulty_robots_processes_of_their_own():
     plan = FaultPlan(kill={1: 4}, restart={1: 0.5}, late={4: 2.0})
     specs = fleet_nodes(robots=6, robots_per_process=3, faults=plan)
@@ -351,7 +386,7 @@ def test_a_robot_process_killed_mid_allocation_is_released_and_named(tmp_path, a
 
 @pytest.mark.slow
 def test_a_killed_robot_restarted_rejoins_and_a_late_robot_joins(tmp_path, hang_guard):
-    plan = FaultPlan(kill={2: 3}, restart={2: 0.2}, late={3: 4.0})  # after world 1 began
+    plan = FaultPlan(kill={2: 3}, restart={2: 0.2}, late={3: 2.0})  # after world 1 began
     summary, (first, second) = fleet_run(tmp_path, "gaca", plan, PATIENT, timeout=hang_guard)
     assert summary.ok and summary.killed == ["robot_2"]
     assert summary.restarted == ["robot_2-restart"]

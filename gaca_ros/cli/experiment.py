@@ -79,8 +79,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="start a fresh process for a --kill'ed robot SECONDS after its "
                      "death (repeatable)")
     ros.add_argument("--late", action="append", default=[], metavar="ROBOT@SECONDS",
-                     help="start robot ROBOT's process SECONDS after the others "
-                     "(repeatable)")
+                     help="start robot ROBOT's process SECONDS after the first world "
+                     "was sent (repeatable)")
     p.set_defaults(run=run)
 
 

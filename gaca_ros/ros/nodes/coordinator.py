@@ -171,6 +171,9 @@ class CoordinatorNode(Node):
                 if self._start_at is None or now >= self._start_at:
                     self._running = True
                     self._first_job_at = time.time()
+                    if self.params.started_path:
+                        Path(self.params.started_path).write_text(
+                            f"{self._first_job_at}\n", encoding="utf-8")
                     self._publish_next(now)
             return
         job = self._job

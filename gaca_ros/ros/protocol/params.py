@@ -179,6 +179,8 @@ COORDINATOR: tuple[Param, ...] = _table("coordinator", {
     "oracle_timeout": _Doc("Seconds without any oracle answer after which the remaining "
                            "worlds are recorded without an optimum.", (0.0, FLOAT_MAX)),
     "summary_path": _Doc("Also write the final summary as JSON to this file."),
+    "started_path": _Doc("Write the wall time the first world is sent to this file (a "
+                         "scripted run starts its late robots from then); empty: none."),
     "run_id": _Doc("Prefix of the world ids; empty: a random one. Give each coordinator "
                    "process its own: a robot takes a world id it has seen for a "
                    "re-delivery."),

@@ -71,11 +71,13 @@ class FleetSession:
     run_dir: Path
     processes: list[FleetProcess] = field(default_factory=list)
 
-    def start(self, specs: Sequence[NodeSpec], env: Mapping[str, str]) -> Supervisor:
-        """Start ``specs`` in this session's isolation under one supervisor."""
+    def start(self, specs: Sequence[NodeSpec], env: Mapping[str, str], *,
+              work_began: Callable[[], bool] | None = None) -> Supervisor:
+        """Start ``specs`` in this session's isolation under one supervisor (late ones
+        ``delay`` seconds after ``work_began``, see :class:`Supervisor`)."""
         iso = self.isolation
         return Supervisor(specs, self.processes, run_dir=self.run_dir, env=env,
-                          placement=lambda spec: iso)
+                          placement=lambda spec: iso, work_began=work_began)
 
 
 @contextmanager
@@ -191,6 +193,8 @@ def run_ros_experiment(
     out = Path(out).resolve()
     (directory / "worlds.json").write_text(dump_worlds(world_list), encoding="utf-8")
     summary_path = directory / "summary.json"
+    started_path = directory / "started"  # the coordinator's: late robots count from it
+    started_path.unlink(missing_ok=True)  # a kept run directory's earlier run
     specs = fleet_nodes(
         robots=robots, robots_per_process=config.robots_per_process,
         coordinator={"worlds_file": str(directory / "worlds.json"), "out": str(out),
@@ -200,7 +204,8 @@ def run_ros_experiment(
                      "world_timeout": float(config.world_timeout),
                      "oracle_timeout": float(config.oracle_timeout),
                      "startup_timeout": float(config.startup_timeout),
-                     "summary_path": str(summary_path)},
+                     "summary_path": str(summary_path),
+                     "started_path": str(started_path)},
         oracle={"solver": settings.solver, "time_limit": float(settings.time_limit),
                 "log_path": str(out.with_suffix(".oracle.jsonl"))} if use_oracle else None,
         robot={"round_timeout": timing.round_timeout,
@@ -214,7 +219,7 @@ def run_ros_experiment(
                        progress=progress) as session:
         env = dds_env(session.domain_id)
         spawned = time.time()
-        supervisor = session.start(specs, env)
+        supervisor = session.start(specs, env, work_began=started_path.exists)
         processes = session.processes
         coordinator = processes[-1]
         code = supervisor.wait(started=started, timeout=config.timeout, monitor=monitor,

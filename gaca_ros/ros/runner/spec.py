@@ -27,8 +27,9 @@ class FaultPlan:
     simulator's ``Faults(kill=...)`` (a round, not a time, so the kill lands
     mid-allocation however fast the machine is). ``restart``: robot -> seconds; a fresh
     process for a killed robot starts that long after the death. ``late``: robot ->
-    seconds; the robot's process starts that long after the others, and the coordinator
-    does not wait for it before the first world.
+    seconds; the robot's process starts that long after the coordinator sent the first world
+    (which it does not wait for this robot to send), so the robot joins a world under way
+    however long start-up took.
     """
 
     kill: Mapping[int, int] = field(default_factory=dict)
@@ -69,7 +70,8 @@ def parse_fault(text: str, kind: type = float) -> tuple[int, Any]:
 @dataclass(frozen=True)
 class NodeSpec:
     """One process of the fleet: an executable of the package and its parameters;
-    ``delay``: seconds after the fleet's start it is started (a late robot); ``restart``:
+    ``delay``: seconds after the fleet's work began it is started (a late robot, see
+    :class:`~gaca_ros.ros.runner.supervise.Supervisor`); ``restart``:
     seconds after its planned kill a fresh process replaces it (None: it stays dead)."""
 
     executable: str

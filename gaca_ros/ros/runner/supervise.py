@@ -147,19 +147,26 @@ class Supervisor:
     host namespace per process for a fleet spread over a LAN (``gaca_ros.ros.runner.netns``).
     Each process is in ``processes`` as soon as it runs, so the caller's
     :func:`stop_processes` stops them also when a later one fails to start.
+
+    A late process's ``delay`` counts from the moment ``work_began`` first returns True
+    (e.g. the coordinator sent its first world), so it arrives mid-work however long the
+    fleet took to start; without ``work_began`` it counts from this supervisor's start.
     """
 
     def __init__(self, specs: Sequence[NodeSpec], processes: list[FleetProcess], *,
                  run_dir: Path, env: Mapping[str, str],
-                 placement: Callable[[NodeSpec], Host]) -> None:
+                 placement: Callable[[NodeSpec], Host],
+                 work_began: Callable[[], bool] | None = None) -> None:
         self.processes = processes
         self.killed: list[str] = []
         self.restarted: list[str] = []
         self._run_dir, self._env, self._placement = run_dir, env, placement
-        self._began = time.monotonic()
-        #: (seconds after the start, process to start, whether it replaces a killed one)
-        self._due: list[tuple[float, NodeSpec, bool]] = [
-            (spec.delay, spec, False) for spec in specs if spec.delay > 0]
+        self._work_began = work_began
+        self._began: float | None = time.monotonic() if work_began is None else None
+        self._late = [spec for spec in specs if spec.delay > 0]
+        #: (monotonic time it is due, process to start, whether it replaces a killed one)
+        self._due: list[tuple[float, NodeSpec, bool]] = []
+        self._start_late()
         for spec in specs:
             if spec.delay <= 0:
                 self.processes.append(self._spawn(spec))
@@ -188,7 +195,16 @@ class Supervisor:
                 raise FleetError(f"the fleet did not finish within {timeout} s")
             time.sleep(0.1)
 
+    def _start_late(self) -> None:
+        """Schedule the late processes once the work began."""
+        if self._began is None and self._work_began is not None and self._work_began():
+            self._began = time.monotonic()
+        if self._began is not None:
+            self._due += [(self._began + spec.delay, spec, False) for spec in self._late]
+            self._late = []
+
     def _check(self, now: float) -> None:
+        self._start_late()
         for proc in list(self._watched):
             code = proc.popen.poll()
             if code is None:
@@ -199,9 +215,8 @@ class Supervisor:
             self._watched.remove(proc)
             self.killed.append(proc.spec.label)
             if proc.spec.restart is not None:
-                self._due.append((now - self._began + proc.spec.restart,
-                                  proc.spec.replacement(), True))
-        for entry in [e for e in self._due if e[0] <= now - self._began]:
+                self._due.append((now + proc.spec.restart, proc.spec.replacement(), True))
+        for entry in [e for e in self._due if e[0] <= now]:
             self._due.remove(entry)
             _, spec, replaces = entry
             proc = self._spawn(spec)
