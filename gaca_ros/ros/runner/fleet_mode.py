@@ -227,12 +227,23 @@ def run_keystore(directory: Path, scenario: Scenario) -> Path:
     return create_keystore(directory / "keys", robots=max(robots) + 1).resolve()
 
 
-def fleet_env(domain_id: int) -> dict[str, str]:
-    """The fleet's DDS environment; UDP on the private loopback only. Measured here with
-    13 processes: over Fast DDS's shared-memory transport some pairs of robots never heard
+def fleet_env(domain_id: int, *, private: bool = False) -> dict[str, str]:
+    """The fleet's DDS environment: UDP on the loopback only. Measured here with 13
+    processes: over Fast DDS's shared-memory transport some pairs of robots never heard
     each other for a whole run (each proposed rosters without the other, a livelock of
-    epochs); with UDP alone every robot heard every other."""
-    return {**dds_env(domain_id), "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+    epochs); with UDP alone every robot heard every other.
+
+    rmw_fastrtps honours ``FASTDDS_BUILTIN_TRANSPORTS`` only outside the ``LOCALHOST``
+    discovery range, where it installs shared memory and UDP itself (seen: every process
+    held ``/dev/shm/fastrtps_port*`` and no state crossed the loopback). So a fleet in a
+    namespace of its own (``private``: only a loopback, no other subnet to reach) runs with
+    the ``SUBNET`` range, which there is the loopback, and its data goes over UDP, where
+    ``netns`` cuts and loss reach it (``gaca_ros.ros.runner.cuts``).
+    """
+    env = {**dds_env(domain_id), "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+    if private:
+        env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"
+    return env
 
 
 @dataclass
@@ -285,7 +296,8 @@ def run_fleet(scenario_path: str | Path, out: str | Path,
         # for tools that join the fleet from outside (a test, an operator's script)
         (directory / "fleet.json").write_text(json.dumps(
             {"domain_id": session.domain_id, "isolation": mode}), encoding="utf-8")
-        supervisor = session.start(specs, fleet_env(session.domain_id))
+        supervisor = session.start(specs, fleet_env(
+            session.domain_id, private=mode in ("netns", "inherited")))
         ready = ReadyWatch(directory / READY_FILE, session.domain_id, on_ready)
 
         def watch(live: Sequence[FleetProcess]) -> None:
