@@ -6,17 +6,15 @@ namespace, with tasks streaming in over a shift of ``--shift`` simulated seconds
 so that the run takes about ``--minutes`` wall minutes. While it runs, at random wall times
 in the first 75 % of the shift, the script SIGKILLs robot processes and restarts them
 ``--down`` wall seconds later (same id, same parameters, no memory), SIGSTOPs others for
-``--down`` seconds, and puts ``tc netem`` loss and delay on the namespace's loopback (the only
-interface there: DDS traffic never leaves the machine) for a while. Then it prints the faults
-injected and, per ``--delivery``, the outcomes: tasks done, done twice, never done, and the
-waiting events by reason. Prints figures, asserts nothing; needs root (namespaces, tc).
+``--down`` seconds, cuts single robots off the others (two-way ``cut``, ``unheard``: it talks
+but is not heard, ``deaf``: it hears nobody but is heard) and a ``minority`` of them two-way,
+and drops a tenth of all traffic (``loss``, in bursts of a monitor tick) for ``--down``
+seconds. Cuts and loss are drawn on the namespace's loopback (``gaca_ros.ros.runner.cuts``:
+the sim, feeder and observer keep hearing everyone). Then it prints the faults injected and,
+per ``--delivery``, the outcomes: tasks done, done twice, never done, the waiting events and
+task statuses by reason. Prints figures, asserts nothing; needs root (namespaces, tc).
 
     .venv/bin/python scripts/chaos_fleet.py --minutes 3 --delivery at_most_once
-
-Not injected (yet): one-way and two-way partitions of single robots and minorities. Every
-robot process shares the namespace's one loopback, so a cut needs a per-robot network
-identity (a namespace per robot on a bridge, ``netns.Lan``) and the fleet sim would have to
-start its robots there; the in-process simulator covers partitions (test/test_delivery.py).
 """
 
 from __future__ import annotations
@@ -40,38 +38,53 @@ sys.path.insert(0, str(ROOT))
 
 from gaca_ros.core.online import OnlineSettings, random_scenario, summarize  # noqa: E402
 from gaca_ros.core.online.delivery import DELIVERIES  # noqa: E402
+from gaca_ros.ros.runner.cuts import LoopbackCuts, cut_pairs, robot_pids  # noqa: E402
+
+#: The faults that cut robots off, and their direction for ``cut_pairs``.
+CUTS = {"cut": "both", "unheard": "unheard", "deaf": "deaf", "minority": "both"}
+#: Fault kinds and how many of each a run draws by default (``--<kind>s``).
+KINDS = {"kill": 3, "stop": 3, "loss": 2, "cut": 2, "unheard": 1, "deaf": 1, "minority": 1}
+#: Share of the monitor's ticks in which a ``loss`` fault drops every datagram.
+LOSS = 0.1
 
 
 @dataclass(order=True)
 class Fault:
-    """One fault: at wall second ``at`` of the run, ``kind`` on ``robot`` for ``down`` s."""
+    """One fault: at wall second ``at`` of the run, ``kind`` on ``robots`` for ``down`` s."""
 
     at: float
-    kind: str  # kill (then restart), stop (then continue), netem (loss and delay on lo)
-    robot: int
+    kind: str  # kill (then restart), stop (then continue), loss, or one of CUTS
+    robots: tuple[int, ...]
     down: float
     done: bool = field(default=False, compare=False)
 
 
-def plan(rng: random.Random, robots: int, wall: float, *, kills: int, stops: int,
-         netems: int, down: float) -> list[Fault]:
-    """Fault times uniform in [10 %, 75 %] of the run; robots at random."""
-    faults = [Fault(rng.uniform(0.1, 0.75) * wall, kind, rng.randrange(robots), down)
-              for kind, count in (("kill", kills), ("stop", stops), ("netem", netems))
-              for _ in range(count)]
+def plan(rng: random.Random, robots: int, wall: float, *, counts: dict[str, int],
+         down: float) -> list[Fault]:
+    """Fault times uniform in [10 %, 75 %] of the run; robots at random (a minority: the
+    largest group without a quorum, ``(robots - 1) // 2``)."""
+    faults = []
+    for kind, count in counts.items():
+        size = (robots - 1) // 2 if kind == "minority" else 0 if kind == "loss" else 1
+        for _ in range(count):
+            faults.append(Fault(rng.uniform(0.1, 0.75) * wall, kind,
+                                tuple(sorted(rng.sample(range(robots), size))), down))
     return sorted(faults)
 
 
 class Chaos:
     """The run's monitor (called about 10 times a second): injects the planned faults."""
 
-    def __init__(self, faults: list[Fault], netem: str) -> None:
-        self.faults, self.netem = faults, netem
+    def __init__(self, faults: list[Fault], rng: random.Random) -> None:
+        self.faults, self.rng = faults, rng
         self.started = time.monotonic()
         self.undo: list[tuple[float, str, Any]] = []  # (wall second, fault kind, action)
         self.restarted: dict[int, subprocess.Popen] = {}  # robot -> its restarted process
+        self.active: list[tuple[float, Fault]] = []  # (until, fault): cuts and loss
         self.log: list[str] = []
+        self.robots: set[int] = set()
         self._net: str | None = None  # /proc/<sim pid>/ns/net
+        self._cuts: LoopbackCuts | None = None
 
     def __call__(self, live: Sequence[Any], directory: Path) -> None:
         now = time.monotonic() - self.started
@@ -80,11 +93,11 @@ class Chaos:
             if not sim:
                 return
             self._net = f"/proc/{sim[0].popen.pid}/ns/net"
-        robots_file = directory / "robots.json"
-        if not robots_file.exists():
+            self._cuts = LoopbackCuts(self._net)
+        pids = robot_pids(directory)
+        if not pids:
             return
-        pids = {int(label.split("_")[1]): pid
-                for label, pid in json.loads(robots_file.read_text()).items()}
+        self.robots |= pids.keys()
         pids.update({robot: proc.pid for robot, proc in self.restarted.items()})
         for undo in [u for u in self.undo if u[0] <= now]:
             self.undo.remove(undo)
@@ -93,21 +106,26 @@ class Chaos:
             if fault.done or fault.at > now:
                 continue
             fault.done = True
-            pid = pids.get(fault.robot)
-            if fault.kind == "netem":
-                self._tc("add", self.netem)
-                self.undo.append((now + fault.down, "netem", lambda: self._tc("del", "")))
-            elif pid is not None and fault.kind == "stop":
+            pid = pids.get(fault.robots[0]) if fault.robots else None
+            if fault.kind == "stop" and pid is not None:
                 os.kill(pid, signal.SIGSTOP)
                 self.undo.append((now + fault.down, "stop",
                                   lambda p=pid: os.kill(p, signal.SIGCONT)))
-            elif pid is not None and fault.kind == "kill":
+            elif fault.kind == "kill" and pid is not None:
                 argv, env = self._command(pid)
                 os.kill(pid, signal.SIGKILL)
                 self.undo.append((now + fault.down, "kill",
-                                  lambda r=fault.robot, a=argv, e=env: self._start(r, a, e)))
-            what = "loopback" if fault.kind == "netem" else f"robot {fault.robot}"
-            self.log.append(f"{now:7.1f} s  {fault.kind:<5} {what} for {fault.down:.0f} s")
+                                  lambda r=fault.robots[0], a=argv, e=env: self._start(r, a, e)))
+            elif fault.kind not in ("stop", "kill"):
+                self.active.append((now + fault.down, fault))
+            what = f"robots {list(fault.robots)}" if fault.robots else "every link"
+            self.log.append(f"{now:7.1f} s  {fault.kind:<8} {what} for {fault.down:.0f} s")
+        self.active = [(until, f) for until, f in self.active if until > now]
+        cut = set().union(*(cut_pairs(f.robots, self.robots, CUTS[f.kind])
+                            for _, f in self.active if f.kind in CUTS))
+        lossy = any(f.kind == "loss" for _, f in self.active)
+        assert self._cuts is not None
+        self._cuts.robots(cut, pids, blackout=lossy and self.rng.random() < LOSS)
 
     def _command(self, pid: int) -> tuple[list[str], dict[str, str]]:
         argv = Path(f"/proc/{pid}/cmdline").read_bytes().rstrip(b"\0").split(b"\0")
@@ -123,14 +141,10 @@ class Chaos:
                                                  env=env, stdout=subprocess.DEVNULL,
                                                  stderr=subprocess.DEVNULL)
 
-    def _tc(self, verb: str, spec: str) -> None:
-        assert self._net is not None
-        subprocess.run(["nsenter", f"--net={self._net}", "--", "tc", "qdisc", verb, "dev",
-                        "lo", "root", *(["netem", *spec.split()] if spec else [])],
-                       check=False, capture_output=True)
-
     def stop(self) -> None:
-        """Stop what this script started, and continue what it stopped."""
+        """Stop what this script started, continue what it stopped, lift the cuts."""
+        if self._cuts is not None:
+            self._cuts.close()
         for _, kind, action in self.undo:
             if kind != "kill":  # a restart still due is not made at teardown
                 try:
@@ -158,9 +172,9 @@ def run_shift(args: argparse.Namespace, delivery: str, out: Path) -> dict[str, A
     path = out / f"{delivery}-scenario.json"
     path.write_text(json.dumps(scenario.to_dict()), encoding="utf-8")
     wall = args.minutes * 60.0
-    faults = plan(rng, args.robots, wall, kills=args.kills, stops=args.stops,
-                  netems=args.netems, down=args.down)
-    chaos = Chaos(faults, args.netem)
+    faults = plan(rng, args.robots, wall, down=args.down,
+                  counts={kind: getattr(args, f"{kind}s") for kind in KINDS})
+    chaos = Chaos(faults, rng)
     config = FleetModeConfig(time_scale=args.shift / wall, timeout=wall * 3,
                              deadline=args.shift, settings=OnlineSettings(delivery=delivery))
     try:
@@ -171,9 +185,11 @@ def run_shift(args: argparse.Namespace, delivery: str, out: Path) -> dict[str, A
     figures = summarize(run)
     waits = Counter(e.get("reason", "?") for e in run.events if e["event"] == "waiting")
     noticed = Counter(e["event"] for e in run.events if e["event"] in ("robot_lost", "silent"))
+    statuses = Counter(reason for _, reason in fleet.observed.get("waiting", ()))
     return {"delivery": delivery, "faults": chaos.log, "tasks": figures["tasks"],
             "done": figures["done"], "twice": figures["duplicated"],
             "undone": len(figures["lost"]), "waiting": dict(waits), "noticed": dict(noticed),
+            "statuses": dict(statuses),
             "wall": round(fleet.seconds, 1), "scale": round(args.shift / wall, 2),
             "load": os.getloadavg()[0]}
 
@@ -185,12 +201,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--minutes", type=float, default=10.0, help="wall minutes of the run")
     p.add_argument("--tasks", type=int, default=6, help="tasks per robot over the shift")
     p.add_argument("--delivery", choices=(*DELIVERIES, "both"), default="both")
-    p.add_argument("--kills", type=int, default=3)
-    p.add_argument("--stops", type=int, default=3)
-    p.add_argument("--netems", type=int, default=2)
+    for kind, count in KINDS.items():
+        p.add_argument(f"--{kind}s", type=int, default=count, help=f"{kind} faults")
     p.add_argument("--down", type=float, default=6.0, help="wall seconds a fault lasts")
-    p.add_argument("--netem", default="loss 10% delay 20ms 10ms",
-                   help="tc netem arguments on the namespace's loopback")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=None, help="keep the runs here")
     args = p.parse_args(argv)
@@ -204,10 +217,10 @@ def main(argv: list[str] | None = None) -> int:
         for line in row["faults"]:
             print("  " + line)
     print(f"\n{'delivery':<14} {'tasks':>5} {'done':>5} {'twice':>5} {'undone':>6}  "
-          "waiting events; robots lost / silent")
+          "waiting events; tasks with a waiting status; robots lost / silent")
     for row in rows:
         print(f"{row['delivery']:<14} {row['tasks']:>5} {row['done']:>5} {row['twice']:>5} "
-              f"{row['undone']:>6}  {row['waiting']}; {row['noticed']}")
+              f"{row['undone']:>6}  {row['waiting']}; {row['statuses']}; {row['noticed']}")
     print(f"runs in {out}")
     return 0
 

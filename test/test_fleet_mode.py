@@ -120,6 +120,12 @@ def test_tasks_cancels_statuses_and_events_round_trip():
     assert wire.decode_cancel(wire.encode_cancel(["a"])) == ["a"]
     status = wire.TaskStatus("a", "assigned", 3, 2, 1.5, 3)
     assert wire.decode_status(wire.encode_status(status)) == status
+    for reason in ("quorum", "in_doubt"):  # at most once: a task a partition holds back
+        status = wire.TaskStatus("a", "waiting", 3, 2, 1.5, 4, reason=reason)
+        assert wire.decode_status(wire.encode_status(status)) == status
+    with pytest.raises(CodecError):
+        wire.decode_status(wire.encode_status(wire.TaskStatus("a", "waiting", 3, 2, 1.5, 4,
+                                                              reason="bored")))
     record = {"time": 1.0, "event": "done", "task": "a", "robot": 3, "position": [1, 2]}
     assert wire.decode_event(wire.encode_event(3, record)) == (3, record)
 

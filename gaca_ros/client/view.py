@@ -23,7 +23,7 @@ from gaca_ros.wire.fleet import TaskStatus
 #: Statuses that end a task.
 FINAL = ("done", "cancelled")
 #: Of two words about a task at one time, the later stage wins.
-_STAGE = {"pending": 0, "assigned": 1, "active": 2}
+_STAGE = {"pending": 0, "assigned": 1, "active": 2, "waiting": 2}
 #: Events the view keeps for the dashboard's log.
 EVENT_MEMORY = 200
 

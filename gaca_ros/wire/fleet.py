@@ -24,8 +24,9 @@ from gaca_ros.core.online.robot import EpochSpec, Knowledge, RobotState, StartRe
 from gaca_ros.core.online.scenario import Profile, Task
 from gaca_ros.core.world import WorldError, agent_fields, task_fields
 
-#: Task statuses of ``task_status.v1``, in the order a task normally passes them.
-STATUSES = ("pending", "assigned", "active", "done", "cancelled")
+#: Task statuses of ``task_status.v1``, in the order a task normally passes them
+#: (``waiting``: at most once, held back by a partition; ``reason`` says which rule).
+STATUSES = ("pending", "assigned", "active", "waiting", "done", "cancelled")
 
 
 @dataclass(frozen=True)
@@ -40,6 +41,7 @@ class TaskStatus:
     by: int
     expected_finish: float | None = None  # assigned, active: when ``robot`` expects it done
     finish: float | None = None  # done: when it was
+    reason: str | None = None  # waiting: ``quorum`` or ``in_doubt`` (docs/delivery.md)
 
 
 # ------------------------------------------------------------------ tasks, cancels
@@ -125,13 +127,15 @@ def encode_status(status: TaskStatus) -> str:
         value = getattr(status, name)
         if value is not None:
             data[name] = float(value)
+    if status.reason is not None:
+        data["reason"] = status.reason
     return default_codec().encode_kind("task_status", data)
 
 
 def decode_status(text: str | bytes, *, max_bytes: int = DEFAULT_MAX_BYTES) -> TaskStatus:
     d = default_codec().decode_kind("task_status", text, max_bytes=max_bytes)
     return TaskStatus(d["id"], d["status"], d["robot"], d["epoch"], float(d["time"]), d["by"],
-                      d.get("expected_finish"), d.get("finish"))
+                      d.get("expected_finish"), d.get("finish"), d.get("reason"))
 
 
 # ------------------------------------------------------------------------ events

@@ -142,6 +142,8 @@ class ObserverNode(Node):
         self.state_messages = 0
         self.state_bytes = 0
         self.statuses = 0
+        #: (task, reason) of every ``waiting`` status: what a partition held back
+        self.waiting: set[tuple[str, str]] = set()
         self.exit_code: int | None = None
         self._settled_at: float | None = None
         self._last = 0.0  # scenario time of the last timer call
@@ -260,6 +262,14 @@ class ObserverNode(Node):
 
     def _on_status(self, msg: String) -> None:
         self.statuses += 1
+        if '"waiting"' not in msg.data:  # the one status the observer reads
+            return
+        try:
+            status = wire.decode_status(msg.data)
+        except CodecError:
+            return
+        if status.status == "waiting" and status.reason is not None:
+            self.waiting.add((status.id, status.reason))
 
     def _on_pose(self, robot: int, msg: PoseStamped) -> None:
         if self.start is None:
@@ -297,7 +307,9 @@ class ObserverNode(Node):
                "paths": {str(r): p for r, p in sorted(self.paths.items())},
                "distance": {str(r): path_length(p) for r, p in sorted(self.paths.items())},
                "messages": self.state_messages, "bytes": self.state_bytes,
-               "statuses": self.statuses, "unheard": self.unheard, "exit": code}
+               "statuses": self.statuses,
+               "waiting": [list(item) for item in sorted(self.waiting)],
+               "unheard": self.unheard, "exit": code}
         FsPath(self.params.events_path).write_text(json.dumps(out), encoding="utf-8")
         if self.bag is not None:
             self.bag.close()

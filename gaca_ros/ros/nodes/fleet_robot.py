@@ -402,6 +402,9 @@ class FleetRobotNode(Node):
             elif event["event"] == "waiting":
                 self.get_logger().warning(f"robot {self.robot_id}: {waiting_line(event)}",
                                           throttle_duration_sec=LOG_THROTTLE)
+                if "task" in event:  # a task held back by a partition says so
+                    self._status(event["task"], "waiting", event["robot"],
+                                 event.get("epoch"), now, reason=event["reason"])
             elif event["event"] == "robot_lost":
                 self.get_logger().warning(f"robot {self.robot_id}: robot {event['robot']} "
                                           "lost; its tasks go back to the fleet")
@@ -470,12 +473,13 @@ class FleetRobotNode(Node):
 
     def _status(self, task_id: str, status: str, robot: int | None, epoch: int | None,
                 now: float, expected_finish: float | None = None,
-                finish: float | None = None) -> None:
+                finish: float | None = None, reason: str | None = None) -> None:
         """One task's status; ``expected_finish`` (assigned, active: this robot's estimate,
-        driving on from its pose now) and ``finish`` (done) when known."""
+        driving on from its pose now), ``finish`` (done) and ``reason`` (waiting) when
+        known."""
         self._status_pub.publish(String(data=wire.encode_status(wire.TaskStatus(
             task_id, status, robot, epoch, max(0.0, now), self.robot_id, expected_finish,
-            finish))))
+            finish, reason))))
 
     def _reject(self, kind: str, exc: CodecError | TrustError) -> None:
         self._drop(exc.reason)

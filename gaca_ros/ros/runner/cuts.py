@@ -17,11 +17,12 @@ DF datagrams UDP sends).
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
 from pathlib import Path
-from typing import Collection, Iterable
+from collections.abc import Collection, Iterable, Mapping
 
 #: The classes on the loopback: everything passes through 1:1; 1:2 drops.
 _SETUP = ("qdisc add dev lo root handle 1: htb default 1",
@@ -30,6 +31,36 @@ _SETUP = ("qdisc add dev lo root handle 1: htb default 1",
           "qdisc add dev lo parent 1:2 handle 2: pfifo limit 0")
 #: The filters' priority (all of them: one ``filter del`` removes every cut).
 _PRIO = 7
+
+
+#: How a partition cuts its side off the other robots: ``both`` ways; ``unheard``: the
+#: side talks but nobody hears it; ``deaf``: the side hears nobody but is heard.
+DIRECTIONS = ("both", "unheard", "deaf")
+
+
+def cut_pairs(side: Collection[int], robots: Collection[int], direction: str
+              ) -> set[tuple[int, int]]:
+    """The (sender, receiver) pairs of robots that a partition of ``side`` from the rest of
+    ``robots`` cuts."""
+    if direction not in DIRECTIONS:
+        raise ValueError(f"direction must be one of {', '.join(DIRECTIONS)}, "
+                         f"got {direction!r}")
+    rest = [r for r in robots if r not in side]
+    out = {(a, b) for a in side for b in rest} if direction != "deaf" else set()
+    if direction != "unheard":
+        out |= {(b, a) for a in side for b in rest}
+    return out
+
+
+def robot_pids(run_dir: Path) -> dict[int, int]:
+    """Robot id -> pid of its process, from a fleet run's ``robots.json`` (one robot per
+    process); empty before the sim has started them."""
+    try:
+        labels = json.loads((run_dir / "robots.json").read_text(encoding="utf-8"))
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
+    return {int(label.split("_")[1]): pid for label, pid in labels.items()
+            if label.startswith("robot_")}
 
 
 class CutsUnavailable(RuntimeError):
@@ -65,28 +96,39 @@ class LoopbackCuts:
             raise CutsUnavailable("tc (iproute2) or nsenter (util-linux) is not installed")
         self.netns = netns
         self._installed = False
+        self._drawn: list[str] = []
+
+    def robots(self, cut: Iterable[tuple[int, int]], pids: Mapping[int, int], *,
+               blackout: bool = False) -> int:
+        """:meth:`apply` for (sender, receiver) pairs of robots, ``pids`` their processes
+        (a robot without one, down for now, is cut once it is back: call again)."""
+        return self.apply({(pids[a], pids[b]) for a, b in cut if a in pids and b in pids},
+                          blackout=blackout)
 
     def apply(self, cut: Collection[tuple[int, int]], *, blackout: bool = False) -> int:
         """Drop every datagram from the first pid of a pair of ``cut`` to the second (with
         ``blackout``, every datagram at all); returns the number of filters drawn. A pair
-        whose process has exited draws nothing."""
+        whose process has exited draws nothing; filters already drawn are not drawn again,
+        so calling on every tick is cheap and draws a restarted process's new ports."""
         if not self._installed:
             self._tc(_SETUP)
             self._installed = True
         ports = {pid: udp_ports(pid) for pair in cut for pid in pair}
-        lines = [f"filter del dev lo parent 1: prio {_PRIO}"]
-        lines += [self._drop(f"match ip sport {s} 0xffff match ip dport {d} 0xffff")
+        lines = [self._drop(f"match ip sport {s} 0xffff match ip dport {d} 0xffff")
                   for sender, receiver in sorted(cut)
                   for s in sorted(ports[sender]) for d in sorted(ports[receiver])]
         if blackout:
             lines.append(self._drop("match u32 0 0"))
-        self._tc(lines, tolerate_first=True)
-        return len(lines) - 1
+        if lines != self._drawn:
+            self._tc([f"filter del dev lo parent 1: prio {_PRIO}", *lines],
+                     tolerate_first=True)
+            self._drawn = lines
+        return len(lines)
 
     def close(self) -> None:
         """Lift every cut and remove the classes (safe to call twice)."""
         if self._installed:
-            self._installed = False
+            self._installed, self._drawn = False, []
             self._tc(["qdisc del dev lo root"], tolerate_first=True)
 
     @staticmethod
