@@ -138,6 +138,14 @@ def test_fleet_roles_are_read_from_node_names_in_the_coordinators_namespace():
     assert fleet_roles(names, "/other") == ({1}, True, 0)
 
 
+def test_a_robot_id_is_read_back_from_its_node_name_or_namespace_and_nothing_else():
+    for robot in (0, 7, 120):
+        assert topics.robot_id_of(topics.robot_node_name(robot)) == robot
+        assert topics.robot_id_of(topics.robot_namespace(robot)) == robot
+    for name in ("robot", "robot_", "robot_07", "robot_-1", "robots_0-3", "robot_2/x", "xrobot_2"):
+        assert topics.robot_id_of(name) is None, name
+
+
 # ------------------------------------------------------------------ records and resume
 
 @pytest.mark.slow

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import itertools
 import os
-import re
 import threading
 import time
 from dataclasses import dataclass
@@ -38,7 +37,6 @@ TIMEOUT = 10.0
 _names = itertools.count()
 #: A fleet robot's node name and namespace (``fleet_robot``).
 ROBOT_NODE = "gaca_robot"
-_ROBOT_NAMESPACE = re.compile(r"/robot_(\d+)")
 
 
 class NoFleetError(TimeoutError):
@@ -294,9 +292,9 @@ class FleetClient:
         """Fleet robots whose nodes are on the ROS graph (``/robot_<id>/gaca_robot``)."""
         out = set()
         for name, namespace in self.node.get_node_names_and_namespaces():
-            match = _ROBOT_NAMESPACE.fullmatch(namespace)
-            if name == ROBOT_NODE and match:
-                out.add(int(match.group(1)))
+            robot = topics.robot_id_of(namespace)
+            if name == ROBOT_NODE and robot is not None:
+                out.add(robot)
         return out
 
     def _spin(self) -> None:

@@ -68,7 +68,7 @@ def fleet_roles(names: list[tuple[str, str]], namespace: str) -> tuple[set[int],
     """(robot ids, whether the oracle is there, coordinators) among ``names``, the graph's
     (node name, namespace) pairs, counting only nodes in ``namespace``."""
     mine = [name for name, ns in names if ns == namespace]
-    robots = {int(m.group(1)) for name in mine if (m := startup.ROBOT_NAME.fullmatch(name))}
+    robots = {i for i in map(topics.robot_id_of, mine) if i is not None}
     return robots, topics.ORACLE_NODE in mine, mine.count(topics.COORDINATOR_NODE)
 
 
@@ -231,8 +231,7 @@ class CoordinatorNode(Node):
 
         def robot_of(status: DiagnosticStatus) -> int | None:
             name = status.name.removeprefix(prefix) if status.name.startswith(prefix) else ""
-            match = startup.ROBOT_NAME.fullmatch(name)
-            return None if match is None else int(match.group(1))
+            return topics.robot_id_of(name)
 
         self._peers.update(heard_peers(msg, robot_of))
 

@@ -39,7 +39,7 @@ from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.maps import MapError
 from gaca_ros.core.online.scenario import Point, Scenario, Task, load_scenario
 from gaca_ros.ros.protocol import params, topics
-from gaca_ros.ros.nodes import qos, startup
+from gaca_ros.ros.nodes import qos
 from gaca_ros.ros.nodes.diagnostics import heard_peers, publish_status
 from gaca_ros.ros.protocol.fleet_params import FLEET_SIM, profile_parameters
 from gaca_ros.ros.protocol.motion import Body
@@ -78,8 +78,7 @@ def start_message(start: float, unheard: Iterable[int] = ()) -> str:
 
 def _robot_of(status: DiagnosticStatus) -> int | None:
     """A fleet robot's id from its status (hardware id ``robot_<id>``), else None."""
-    match = startup.ROBOT_NAME.fullmatch(status.hardware_id)
-    return None if match is None else int(match.group(1))
+    return topics.robot_id_of(status.hardware_id)
 
 
 def parse_unheard(text: str) -> list[int]:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import faulthandler
 import os
-import re
 import signal
 import sys
 import time
@@ -31,8 +30,6 @@ from gaca_ros.ros.protocol import topics
 
 #: The start line's marker, for tools that read a node's log.
 START_MARK = "node process started"
-#: A robot node's name (:func:`gaca_ros.ros.topics.robot_node_name`), its id in group 1.
-ROBOT_NAME = re.compile(r"robot_(0|[1-9][0-9]*)")
 #: Seconds between two looks at the graph until another process's node is seen.
 LOOK_PERIOD = 0.25
 
@@ -78,7 +75,7 @@ def robots_heard(node: Node) -> set[int]:
 
     both = owners(node.get_publishers_info_by_topic(state)) & \
         owners(node.get_subscriptions_info_by_topic(state))
-    return {int(m.group(1)) for name in both if (m := ROBOT_NAME.fullmatch(name))}
+    return {i for i in map(topics.robot_id_of, both) if i is not None}
 
 
 def process_parameters(args: Sequence[str] | None = None) -> dict[str, Any]:

@@ -8,6 +8,8 @@ matching schema in ``msg_schemas/`` (see ``gaca_ros.wire.codec``).
 
 from __future__ import annotations
 
+import re
+
 #: Worlds to allocate (``world.v1``), coordinator -> robots and oracle.
 WORLD = "gaca/world"
 #: Robot states, one per robot per round (``state.v1``), robot -> robots.
@@ -35,6 +37,17 @@ FRAME_ID = "map"
 def robot_node_name(robot_id: int) -> str:
     """Node name of robot ``robot_id`` (also the namespace of its own topics)."""
     return f"robot_{robot_id}"
+
+
+_ROBOT_NAME = re.compile(r"/?robot_(0|[1-9][0-9]*)")
+
+
+def robot_id_of(name: str) -> int | None:
+    """The id in a robot's node name or namespace (``robot_3``, ``/robot_3``), the inverse
+    of :func:`robot_node_name`; None for any other name (``robot_03`` included: no robot
+    is named so)."""
+    match = _ROBOT_NAME.fullmatch(name)
+    return None if match is None else int(match.group(1))
 
 
 def route_topic(robot_id: int) -> str:
