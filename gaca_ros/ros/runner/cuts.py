@@ -24,6 +24,8 @@ import subprocess
 from pathlib import Path
 from collections.abc import Collection, Iterable, Mapping
 
+from gaca_ros.ros.protocol import topics
+
 #: The classes on the loopback: everything passes through 1:1; 1:2 drops.
 _SETUP = ("qdisc add dev lo root handle 1: htb default 1",
           "class add dev lo parent 1: classid 1:1 htb rate 100gbit",
@@ -59,8 +61,8 @@ def robot_pids(run_dir: Path) -> dict[int, int]:
         labels = json.loads((run_dir / "robots.json").read_text(encoding="utf-8"))
     except (FileNotFoundError, json.JSONDecodeError):
         return {}
-    return {int(label.split("_")[1]): pid for label, pid in labels.items()
-            if label.startswith("robot_")}
+    return {robot: pid for label, pid in labels.items()
+            if (robot := topics.robot_id_of(label)) is not None}
 
 
 class CutsUnavailable(RuntimeError):
