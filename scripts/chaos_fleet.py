@@ -42,8 +42,10 @@ from gaca_ros.ros.runner.cuts import LoopbackCuts, cut_pairs, robot_pids  # noqa
 
 #: The faults that cut robots off, and their direction for ``cut_pairs``.
 CUTS = {"cut": "both", "unheard": "unheard", "deaf": "deaf", "minority": "both"}
-#: Fault kinds and how many of each a run draws by default (``--<kind>s``).
-KINDS = {"kill": 3, "stop": 3, "loss": 2, "cut": 2, "unheard": 1, "deaf": 1, "minority": 1}
+#: Fault kinds: (the option giving how many a run draws, that number by default).
+KINDS = {"kill": ("kills", 3), "stop": ("stops", 3), "loss": ("losses", 2),
+         "cut": ("cuts", 2), "unheard": ("unheard", 1), "deaf": ("deaf", 1),
+         "minority": ("minorities", 1)}
 #: Share of the monitor's ticks in which a ``loss`` fault drops every datagram.
 LOSS = 0.1
 
@@ -173,7 +175,7 @@ def run_shift(args: argparse.Namespace, delivery: str, out: Path) -> dict[str, A
     path.write_text(json.dumps(scenario.to_dict()), encoding="utf-8")
     wall = args.minutes * 60.0
     faults = plan(rng, args.robots, wall, down=args.down,
-                  counts={kind: getattr(args, f"{kind}s") for kind in KINDS})
+                  counts={kind: getattr(args, option) for kind, (option, _) in KINDS.items()})
     chaos = Chaos(faults, rng)
     config = FleetModeConfig(time_scale=args.shift / wall, timeout=wall * 3,
                              deadline=args.shift, settings=OnlineSettings(delivery=delivery))
@@ -201,8 +203,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--minutes", type=float, default=10.0, help="wall minutes of the run")
     p.add_argument("--tasks", type=int, default=6, help="tasks per robot over the shift")
     p.add_argument("--delivery", choices=(*DELIVERIES, "both"), default="both")
-    for kind, count in KINDS.items():
-        p.add_argument(f"--{kind}s", type=int, default=count, help=f"{kind} faults")
+    for kind, (option, count) in KINDS.items():
+        p.add_argument(f"--{option}", type=int, default=count, help=f"{kind} faults")
     p.add_argument("--down", type=float, default=6.0, help="wall seconds a fault lasts")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=None, help="keep the runs here")
