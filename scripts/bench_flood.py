@@ -6,8 +6,10 @@ private network namespace, publishes ``--worlds`` worlds one after the other as 
 coordinator would (signed when ``--keystore``), and prints per world whether every robot
 ended as the in-process simulator does, how long it took, and what the robots dropped; then
 the flood's achieved rate. The forger publishes schema-valid states under robot 2's id
-(owners 999) at ``--rate`` per second from the first honest state on. Prints figures,
-asserts nothing:
+(owners 999) at ``--rate`` per second from the first honest state on. ``why``: the
+robots' iterations against the simulator's, peers still lost at the end (silent past the
+dropout), catch-ups (rounds skipped to join neighbours ahead) and resends. Prints
+figures, asserts nothing:
 
     .venv/bin/python scripts/bench_flood.py --rate 5000 --keystore
     .venv/bin/python scripts/bench_flood.py --rate 5000
@@ -115,9 +117,14 @@ def main(argv: list[str] | None = None) -> int:
                 for r in results.values():
                     for reason, n in r.counters.dropped.items():
                         dropped[reason] = dropped.get(reason, 0) + n
+                counters = [r.counters for r in results.values()]
+                why = {"iterations": sorted({r.iterations for r in results.values()}),
+                       "simulator": sim.iterations,
+                       "lost peers": sorted({p for c in counters for p in c.lost_peers}),
+                       "catch-ups": sum(c.catch_ups for c in counters),
+                       "resends": sum(c.resends for c in counters)}
                 rows.append((msg.world_id, same, len(results), time.monotonic() - started,
-                             sum(r.timeouts for r in (x.counters for x in results.values())),
-                             dropped))
+                             sum(c.timeouts for c in counters), dropped, why))
         finally:
             if forger is not None:
                 forger.send_signal(signal.SIGINT)
@@ -137,11 +144,11 @@ def main(argv: list[str] | None = None) -> int:
           f"{'yes' if args.keystore else 'no'}; flood asked {args.rate:g}/s, achieved "
           f"{sent / seconds if seconds else 0:.0f}/s ({sent} states in {seconds:.0f} s); "
           f"'flooded' lines in the robots' log: {flooded}")
-    print("| world | like the simulator | results | seconds | round timeouts | dropped |")
-    print("|---|---|---|---|---|---|")
-    for world_id, same, count, took, timeouts, dropped in rows:
+    print("| world | like the simulator | results | seconds | round timeouts | dropped | why |")
+    print("|---|---|---|---|---|---|---|")
+    for world_id, same, count, took, timeouts, dropped, why in rows:
         print(f"| {world_id} | {'yes' if same else 'NO'} | {count} | {took:.1f} | {timeouts} "
-              f"| {dropped} |")
+              f"| {dropped} | {why} |")
     return 0
 
 
