@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
                     for reason, n in r.counters.dropped.items():
                         dropped[reason] = dropped.get(reason, 0) + n
                 counters = [r.counters for r in results.values()]
-                why = {"iterations": sorted({r.iterations for r in results.values()}),
+                why = {"iterations": sorted({r.iterations for r in results.values()}, key=str),
                        "simulator": sim.iterations,
                        "lost peers": sorted({p for c in counters for p in c.lost_peers}),
                        "catch-ups": sum(c.catch_ups for c in counters),
