@@ -3,11 +3,12 @@
 
 Per size (robots x tasks; the paper sizes draw their task counts as the paper does) and
 world: GACA (+refine, +exchange, +exchange +refine), CBBA min-sum, cluster first route
-second (k-means, Hungarian matching, refined routes), PyVRP for 1 s and 10 s, and the MILP
-oracle with ``--oracle-limit``. The best known cost of a world is the oracle's
-when it proves optimality within its limit, else the cheapest centralized run (PyVRP, the
-oracle's unproven incumbent). Printed per size and
-method: percent of the best known (median, IQR, 5th percentile), seconds per world and per
+second (k-means, Hungarian matching, refined routes), PyVRP for 1 s, 10 s and for the CPU
+time GACA + exchange + refine took on that world, and the MILP oracle with
+``--oracle-limit``. The best known cost of a world is the oracle's when it proves
+optimality within its limit, else the cheapest centralized run (PyVRP, the oracle's unproven
+incumbent). Printed per size and method: percent of the best known (median, IQR, 5th
+percentile, minimum), seconds per world and per
 robot, iterations, messages per robot per round and bytes per state (the JSON the ROS codec
 sends). Centralized methods are marked as such. Every finished (world, method) is appended
 to ``--out`` (JSON lines), so an interrupted run resumes; ``--report`` only prints.
@@ -33,12 +34,15 @@ from gaca_ros.core.generate import random_world
 from gaca_ros.core.simulator import simulate
 from gaca_ros.core.world import World
 
-#: label -> (centralized?, runner)
-Method = Callable[[World, argparse.Namespace], dict[str, Any]]
+#: label -> (centralized?, runner); a runner sees the world's finished rows by method
+Method = Callable[[World, argparse.Namespace, dict[str, dict[str, Any]]], dict[str, Any]]
+#: The mode whose CPU time PyVRP gets in the ``pyvrp @ gaca cpu`` row.
+MATCHED = "gaca +exchange +refine"
 
 
 def _decentralized(algorithm: str, options: dict[str, Any], refine: bool) -> Method:
-    def run(world: World, args: argparse.Namespace) -> dict[str, Any]:
+    def run(world: World, args: argparse.Namespace,
+            rows: dict[str, dict[str, Any]]) -> dict[str, Any]:
         sizes: list[int] = []
         counts: list[int] = []
         spent = [0.0, 0.0]  # wall and CPU seconds spent measuring bytes, not allocating
@@ -65,16 +69,24 @@ def _decentralized(algorithm: str, options: dict[str, Any], refine: bool) -> Met
     return run
 
 
-def _pyvrp(limit: float) -> Method:
-    def run(world: World, args: argparse.Namespace) -> dict[str, Any]:
+def _pyvrp(limit: float | None) -> Method:
+    """PyVRP for ``limit`` seconds; ``None``: for the CPU time :data:`MATCHED` took on the
+    same world (run it first: ``--methods`` keeps the table's order)."""
+    def run(world: World, args: argparse.Namespace,
+            rows: dict[str, dict[str, Any]]) -> dict[str, Any]:
         from gaca_ros.oracle.pyvrp_solver import solve_pyvrp
 
-        result = solve_pyvrp(world, time_limit=limit, seed=0)
-        return {"cost": result.cost, "converged": True, "seconds": result.seconds}
+        if limit is None and MATCHED not in rows:
+            raise SystemExit(f"'pyvrp @ gaca cpu' needs '{MATCHED}' run on {world.name}")
+        seconds = rows[MATCHED]["cpu"] if limit is None else limit
+        result = solve_pyvrp(world, time_limit=seconds, seed=0)
+        return {"cost": result.cost, "converged": True, "seconds": result.seconds,
+                "limit": seconds}
     return run
 
 
-def _cluster(world: World, args: argparse.Namespace) -> dict[str, Any]:
+def _cluster(world: World, args: argparse.Namespace,
+             rows: dict[str, dict[str, Any]]) -> dict[str, Any]:
     from gaca_ros.oracle.cluster import solve_cluster
 
     started = time.process_time()
@@ -83,7 +95,8 @@ def _cluster(world: World, args: argparse.Namespace) -> dict[str, Any]:
             "cpu": time.process_time() - started}
 
 
-def _oracle(world: World, args: argparse.Namespace) -> dict[str, Any]:
+def _oracle(world: World, args: argparse.Namespace,
+            rows: dict[str, dict[str, Any]]) -> dict[str, Any]:
     from gaca_ros.oracle import solve_optimal
 
     result = solve_optimal(world, time_limit=args.oracle_limit)
@@ -100,6 +113,7 @@ METHODS: dict[str, tuple[bool, Method]] = {
     "cluster": (True, _cluster),
     "pyvrp 1 s": (True, _pyvrp(1.0)),
     "pyvrp 10 s": (True, _pyvrp(10.0)),
+    "pyvrp @ gaca cpu": (True, _pyvrp(None)),
     "milp": (True, _oracle),
 }
 
@@ -124,9 +138,9 @@ def report(records: list[dict[str, Any]], sizes: list[str], methods: list[str]) 
     by_world: dict[str, dict[str, dict[str, Any]]] = {}
     for rec in records:
         by_world.setdefault(rec["world"], {})[rec["method"]] = rec
-    print("| size | method | kind | % of best known: median | IQR | p5 | s/world | "
+    print("| size | method | kind | % of best known: median | IQR | p5 | min | s/world | "
           "ms CPU/robot | iterations med (max) | msgs/robot/round | bytes/state | worlds |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for size in sizes:
         worlds = {w: rows for w, rows in by_world.items()
                   if next(iter(rows.values()))["size"] == size}
@@ -151,13 +165,13 @@ def report(records: list[dict[str, Any]], sizes: list[str], methods: list[str]) 
                 proven = sum(bool(r.get("proven")) for r, _ in ok)
                 kind += f", proven {proven}/{len(ok)}"
             print(f"| {size} | {method} | {kind} | {med:.2f} | {q1:.2f}-{q3:.2f} | "
-                  f"{np.percentile(pct, 5):.2f} | {secs:.2f} | "
+                  f"{np.percentile(pct, 5):.2f} | {pct.min():.2f} | {secs:.2f} | "
                   + (f"{1000 * np.mean(cpu) / agents:.1f}" if cpu else "-") + " | "
                   + (f"{np.median(iters):.0f} ({max(iters)})" if iters else "-") + " | "
                   + (f"{np.mean(msgs):.2f}" if msgs else "-") + " | "
                   + (f"{np.mean(size_b):.0f}" if size_b else "-") + f" | {len(ok)} |")
         print(f"| {size} | best known from: {', '.join(sorted(sources))} |"
-              + " |" * 10)
+              + " |" * 11)
 
 
 def main() -> int:
@@ -183,13 +197,15 @@ def main() -> int:
                 agents, tasks = parse_size(size)
                 for index in range(args.worlds):
                     world = random_world(agents, tasks, seed=args.seed, index=index)
+                    rows = {r["method"]: r for r in records if r["world"] == world.name}
                     for method in args.methods:
                         if (world.name, method) in done:
                             continue
-                        row = METHODS[method][1](world, args)
+                        row = METHODS[method][1](world, args, rows)
                         rec = {"world": world.name, "size": size, "agents": agents,
                                "tasks": world.n_tasks, "method": method, **row}
                         records.append(rec)
+                        rows[method] = rec
                         out.write(json.dumps(rec) + "\n")
                         out.flush()
                         print(f"{world.name} {method}: {row['cost']:.3f} "

@@ -178,7 +178,7 @@ def test_every_robot_holds_the_same_routes_every_round_of_the_phase() -> None:
 
 def test_states_survive_the_codec_and_the_run_matches_the_simulator() -> None:
     """The ROS path: every state encoded to JSON and decoded by each receiver."""
-    world = random_world(6, 18, seed=10)  # a world where the phase accepts moves
+    world = random_world(6, 18, seed=10)  # the phase accepts pair and three-route moves
     adj = world_adjacency(world, "ring")
     agents = [make_allocator("gaca", world, i, adjacency=adj, exchange=True)
               for i in range(world.n_agents)]
@@ -197,7 +197,8 @@ def test_states_survive_the_codec_and_the_run_matches_the_simulator() -> None:
             break
     sim = simulate(world, "gaca", options={"exchange": True}, topology="ring")
     assert [a.route() for a in agents] == sim.routes and round_ == sim.iterations
-    assert any(isinstance(a, ExchangeAgent) and a.accepted for a in agents)
+    accepted = [m for a in agents if isinstance(a, ExchangeAgent) for _, m in a.accepted]
+    assert any(m.others for m in accepted)  # a three-route move crossed the wire too
 
 
 def test_exchange_option_is_checked() -> None:
@@ -243,3 +244,53 @@ def test_short_pairs_are_reoptimised_exactly() -> None:
         assert sorted(new_mine + new_theirs) == list(range(6))
         assert got == pytest.approx(best, abs=1e-9)
         assert delta == pytest.approx(got - world.allocation_cost([mine, theirs]), abs=1e-9)
+
+
+def test_three_small_routes_are_reoptimised_exactly() -> None:
+    """Against brute force over every division of six tasks between three robots, each
+    part in its best order."""
+    from itertools import permutations, product
+
+    from gaca_ros.core.exchange import _best_triple
+
+    for seed in range(3):
+        world = random_world(3, 6, seed=seed)
+        routes = ((0, 1), (2, 3), (4, 5))
+        delta, new = _best_triple(world, (0, 1, 2), routes)
+        best_order = {}
+        for agent in range(3):
+            for subset in product((False, True), repeat=6):
+                part = tuple(t for t in range(6) if subset[t])
+                best_order[agent, part] = min(world.route_cost(agent, p)
+                                              for p in permutations(part))
+        best = min(sum(best_order[g, tuple(t for t in range(6) if owner[t] == g)]
+                       for g in range(3)) for owner in product(range(3), repeat=6))
+        got = sum(world.route_cost(g, r) for g, r in enumerate(new))
+        assert sorted(t for r in new for t in r) == list(range(6))
+        assert got == pytest.approx(best, abs=1e-9)
+        assert delta == pytest.approx(got - world.allocation_cost(routes), abs=1e-9)
+
+
+def test_a_pairwise_optimal_allocation_trades_around_three_robots() -> None:
+    # no two of these routes improve together; robot 0 handing task 3 to robot 1 while
+    # robot 1 hands task 2 to robot 2 does
+    world = random_world(3, 6, seed=5)
+    routes = ((4, 1, 0, 3), (2,), (5,))
+    everyone = frozenset({0, 1, 2})
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr("gaca_ros.core.exchange.EXACT_TRIPLE", 0)
+        assert all(propose(world, routes, a, everyone) == () for a in range(3))
+    (move,) = propose(world, routes, 2, everyone)
+    assert move.robots() == (2, 0, 1)
+    gain = saving(world, routes, move)
+    new, accepted = resolve(world, routes, {a: propose(world, routes, a, everyone)
+                                            for a in range(3)}, everyone)
+    assert len(accepted) == 1 and sorted(accepted[0].robots()) == [0, 1, 2]
+    assert world.allocation_cost(new) == pytest.approx(world.allocation_cost(routes) - gain)
+    assert new == ((4, 0, 1), (3,), (5, 2))
+    # a triple naming a robot twice, losing a task, or naming a non-participant is refused
+    for bad in (Move(2, 0, (5, 2), (4, 0, 1), ((0, (3,)),)),
+                Move(2, 0, (5, 2), (4, 0, 1), ((1, ()),)),
+                Move(2, 0, (5, 2), (4, 0, 1), ((7, (3,)),))):
+        assert saving(world, routes, bad) is None
+    assert resolve(world, routes, {2: (move,)}, frozenset({0, 2}))[1] == []

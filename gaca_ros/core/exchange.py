@@ -41,6 +41,10 @@ MAX_SEGMENT = 8
 #: Two routes with at most this many tasks together are re-optimised exactly (Held-Karp
 #: over the pair, 2^n subsets), longer pairs by the relocation, swap and tail moves.
 EXACT_PAIR = 7
+#: A robot with no improving pairwise move re-optimises three routes at once (its own and
+#: two partners') exactly when they hold at most this many tasks together (the best of the
+#: 3^n divisions, each part in its best order); 0 turns triples off.
+EXACT_TRIPLE = 10
 #: Proposals per robot and iteration (its best moves with different partners).
 PROPOSALS = 1
 #: Announce the inner route reordered by 2-opt/or-opt (a robot's own affair, no messages).
@@ -51,12 +55,22 @@ Routes = tuple[tuple[int, ...], ...]
 
 @dataclass(frozen=True)
 class Move:
-    """``agent`` proposes that it drives ``mine`` and ``partner`` drives ``theirs``."""
+    """``agent`` proposes that it drives ``mine`` and ``partner`` drives ``theirs``; a
+    three-route move also names ``(robot, its new route)`` in ``others``."""
 
     agent: int
     partner: int
     mine: tuple[int, ...]
     theirs: tuple[int, ...]
+    others: tuple[tuple[int, tuple[int, ...]], ...] = ()
+
+    def robots(self) -> tuple[int, ...]:
+        """Every robot whose route the move sets, proposer first."""
+        return (self.agent, self.partner) + tuple(g for g, _ in self.others)
+
+    def new_routes(self) -> tuple[tuple[int, ...], ...]:
+        """The routes the move gives to :meth:`robots`, in that order."""
+        return (self.mine, self.theirs) + tuple(r for _, r in self.others)
 
 
 # -- pricing moves ---------------------------------------------------------------------------
@@ -197,28 +211,43 @@ def _tail_exchanges(world: World, a: int, ra: tuple[int, ...], b: int,
     return best
 
 
-def _subset_paths(world: World, agent: int,
+def _layers(m: int) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
+    """Held-Karp's work plan over ``m`` tasks, by subset size (2..m): every ``(subset S,
+    last task j in S)`` of that size and ``S`` without ``j`` (memoised per ``m``)."""
+    cached = _LAYERS.get(m)
+    if cached is None:
+        subsets = np.arange(1 << m)
+        size = np.array([int(v).bit_count() for v in subsets])
+        plan = []
+        for count in range(2, m + 1):  # by size: every subset's smaller ones come first
+            layer = subsets[size == count]
+            pairs = [(s, j) for j in range(m) for s in layer[(layer >> j) & 1 == 1]]
+            ending, last = (np.array(v, dtype=np.intp) for v in zip(*pairs))
+            plan.append((ending, last, ending ^ (1 << last)))
+        cached = _LAYERS[m] = tuple(plan)
+    return cached
+
+
+_LAYERS: dict[int, tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]] = {}
+
+
+def _subset_paths(world: World, agents: Sequence[int],
                   tasks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Held-Karp over a few ``tasks``: for every subset ``S`` (bit ``c``: ``tasks[c]``) and
-    last task ``j``, the shortest open path from ``agent``'s start through ``S`` ending at
-    ``j``. ``(best[S], ends[S, j], before[S, j])``, ``before`` the previous task's column."""
+    """Held-Karp over a few ``tasks`` for each of ``agents`` at once: for every subset ``S``
+    (bit ``c``: ``tasks[c]``) and last task ``j``, the shortest open path from the agent's
+    start through ``S`` ending at ``j``. ``(best[g, S], ends[g, S, j], before[g, S, j])``,
+    ``g`` the agent's place in ``agents``, ``before`` the previous task's column."""
     nodes, m = _nodes(world), tasks.size
     inner = nodes[world.n_agents + tasks][:, tasks]  # inner[i, j] = d(tasks[i], tasks[j])
-    bits = 1 << np.arange(m)
-    ends = np.full((1 << m, m), np.inf)
-    before = np.full((1 << m, m), -1, dtype=np.intp)
-    ends[bits, np.arange(m)] = nodes[agent, tasks]
-    subsets = np.arange(1 << m)
-    size = np.array([bin(int(v)).count("1") for v in subsets])
-    for count in range(2, m + 1):  # by size: every subset's smaller ones come first
-        layer = subsets[size == count]
-        for j in range(m):
-            ending = layer[(layer >> j) & 1 == 1]
-            total = ends[ending ^ bits[j]] + inner[:, j]  # [subset, previous task i]
-            prev = np.argmin(total, axis=1)
-            ends[ending, j] = total[np.arange(ending.size), prev]
-            before[ending, j] = prev
-    best = np.append(0.0, ends[1:].min(axis=1))
+    ends = np.full((len(agents), 1 << m, m), np.inf)
+    before = np.full((len(agents), 1 << m, m), -1, dtype=np.intp)
+    ends[:, 1 << np.arange(m), np.arange(m)] = nodes[np.asarray(agents, dtype=np.intp)][:, tasks]
+    for ending, last, rest in _layers(m):
+        total = ends[:, rest] + inner[:, last].T  # [agent, (S, j), previous task i]
+        prev = np.argmin(total, axis=2)
+        ends[:, ending, last] = np.take_along_axis(total, prev[..., None], axis=2)[..., 0]
+        before[:, ending, last] = prev
+    best = np.concatenate((np.zeros((len(agents), 1)), ends[:, 1:].min(axis=2)), axis=1)
     return best, ends, before
 
 
@@ -241,14 +270,65 @@ def _best_split(world: World, a: int, ra: tuple[int, ...], b: int,
     tasks = np.array(ra + rb, dtype=np.intp)
     if tasks.size == 0:
         return 0.0, None
-    best_a, ends_a, before_a = _subset_paths(world, a, tasks)
-    best_b, ends_b, before_b = _subset_paths(world, b, tasks)
+    best, ends, before = _subset_paths(world, (a, b), tasks)
     full = (1 << tasks.size) - 1
-    total = best_a + best_b[full ^ np.arange(full + 1)]
+    total = best[0] + best[1][full ^ np.arange(full + 1)]
     subset = int(np.argmin(total))
     delta = float(total[subset]) - world.route_cost(a, ra) - world.route_cost(b, rb)
-    return delta, (_walk_back(ends_a, before_a, subset, tasks),
-                   _walk_back(ends_b, before_b, full ^ subset, tasks))
+    return delta, (_walk_back(ends[0], before[0], subset, tasks),
+                   _walk_back(ends[1], before[1], full ^ subset, tasks))
+
+
+def _divisions(m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every division of ``m`` tasks between three robots, as three subset bit masks per
+    division (``3^m`` of them; memoised)."""
+    cached = _DIVISIONS.get(m)
+    if cached is None:
+        digit = (np.arange(3 ** m)[:, None] // 3 ** np.arange(m)) % 3
+        bits = 1 << np.arange(m)
+        cached = _DIVISIONS[m] = ((digit == 0) @ bits, (digit == 1) @ bits, (digit == 2) @ bits)
+    return cached
+
+
+_DIVISIONS: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _best_triple(world: World, robots: tuple[int, int, int],
+                 routes: Routes) -> tuple[float, Routes | None]:
+    """Three routes re-optimised exactly, as :func:`_best_split` does two: the best
+    division of their tasks between the three robots, each part in its best order. For at
+    most :data:`EXACT_TRIPLE` tasks."""
+    tasks = np.array(sum(routes, ()), dtype=np.intp)
+    if tasks.size == 0:
+        return 0.0, None
+    best, ends, before = _subset_paths(world, robots, tasks)
+    parts = _divisions(tasks.size)
+    total = best[0][parts[0]] + best[1][parts[1]] + best[2][parts[2]]
+    k = int(np.argmin(total))
+    delta = float(total[k]) - sum(world.route_cost(g, r) for g, r in zip(robots, routes))
+    return delta, tuple(_walk_back(ends[g], before[g], int(parts[g][k]), tasks)
+                        for g in range(3))
+
+
+def _triple_moves(world: World, routes: Sequence[Sequence[int]], agent: int,
+                  near: Sequence[int], memo: dict[Any, Any]) -> list[tuple[float, tuple[int, ...],
+                                                                          Routes]]:
+    """``agent``'s improving exact re-optimisations with two of its ``near`` partners
+    (``(delta, (b, c), new routes)``); ``memo`` keeps each triple's result while its three
+    routes stay the same (the robot's own cache: most routes survive an iteration)."""
+    found = []
+    for i, b in enumerate(near):
+        for c in near[i + 1:]:
+            three = (tuple(routes[agent]), tuple(routes[b]), tuple(routes[c]))
+            if sum(map(len, three)) > EXACT_TRIPLE:
+                continue
+            key = (agent, b, c, three)
+            if key not in memo:
+                memo[key] = _best_triple(world, (agent, b, c), three)
+            delta, new = memo[key]
+            if new is not None and delta < -EPS:
+                found.append((delta, (b, c), new))
+    return found
 
 
 def partners(world: World, routes: Sequence[Sequence[int]], agent: int,
@@ -270,20 +350,23 @@ def partners(world: World, routes: Sequence[Sequence[int]], agent: int,
 
 def propose(world: World, routes: Sequence[Sequence[int]], agent: int,
             candidates: Iterable[int], k: int | None = None,
-            limit: int | None = None) -> tuple[Move, ...]:
+            limit: int | None = None, memo: dict[Any, Any] | None = None) -> tuple[Move, ...]:
     """``agent``'s improving moves with nearby routes of ``routes``, best first: for each
     partner the best relocation (either way), swap or tail exchange, priced on both
     routes' true lengths; the ``limit`` best partners' moves (ties: lower partner), each
     completed by reordering both new routes with 2-opt/or-opt, which only shortens them.
-    Several proposals let a robot whose best move loses to a better one still trade."""
+    Several proposals let a robot whose best move loses to a better one still trade.
+    With no pairwise move, the best exact re-optimisations of three small routes
+    (:func:`_triple_moves`, ``memo`` the robot's cache of them)."""
     k = DEFAULT_NEIGHBOURS if k is None else k
     limit = PROPOSALS if limit is None else limit
     mine = tuple(routes[agent])
     if not world.homogeneous:
         return _propose_scored(world, routes, agent, partners(world, routes, agent,
                                                               candidates, k), limit)
-    found: list[tuple[float, int, Routes]] = []
-    for b in partners(world, routes, agent, candidates, k):
+    found: list[tuple[float, tuple[int, ...], Routes]] = []
+    near = partners(world, routes, agent, candidates, k)
+    for b in near:
         theirs = tuple(routes[b])
         if len(mine) + len(theirs) <= EXACT_PAIR:
             options = [_best_split(world, agent, mine, b, theirs)]
@@ -295,11 +378,20 @@ def propose(world: World, routes: Sequence[Sequence[int]], agent: int,
         best = min(((delta, k, new) for k, (delta, new) in enumerate(options)
                     if new is not None), default=None)
         if best is not None and best[0] < -EPS:
-            found.append((best[0], b, best[2]))
+            found.append((best[0], (b,), best[2]))
+    if not found and EXACT_TRIPLE:
+        found = _triple_moves(world, routes, agent, near, {} if memo is None else memo)
     found.sort(key=lambda item: (item[0], item[1]))
-    return tuple(Move(agent, b, tuple(refine_route(world, agent, new[0])),
-                      tuple(refine_route(world, b, new[1])))
-                 for _, b, new in found[:limit])
+    return tuple(_completed(world, agent, others, new) for _, others, new in found[:limit])
+
+
+def _completed(world: World, agent: int, others: tuple[int, ...], new: Routes) -> Move:
+    """The move giving ``new`` to ``agent`` and ``others``; pairs' routes reordered by
+    2-opt/or-opt (a triple's are already in their best order)."""
+    if len(others) == 1:
+        return Move(agent, others[0], tuple(refine_route(world, agent, new[0])),
+                    tuple(refine_route(world, others[0], new[1])))
+    return Move(agent, others[0], new[0], new[1], ((others[1], new[2]),))
 
 
 def _propose_scored(world: World, routes: Sequence[Sequence[int]], agent: int,
@@ -341,17 +433,20 @@ def saving(world: World, routes: Sequence[Sequence[int]], move: Move) -> float |
     heterogeneous world the change of its objective, and a move may also add one task no
     route holds (:func:`placed_by`; any feasible such move is valid, whatever it costs)."""
     a, b = move.agent, move.partner
-    if a == b or not (0 <= b < len(routes)):
+    robots = move.robots()
+    if len(set(robots)) != len(robots) or not all(0 <= g < len(routes) for g in robots[1:]):
+        return None
+    if move.others and not world.homogeneous:
         return None
     placing = placed_by(world, routes, move)
-    if placing is None and sorted(move.mine + move.theirs) != sorted(tuple(routes[a])
-                                                                     + tuple(routes[b])):
+    if placing is None and (sorted(t for r in move.new_routes() for t in r)
+                            != sorted(t for g in robots for t in routes[g])):
         return None
     if not world.homogeneous:  # priced by the objective; -inf when a rule would break
         gain = pair_gain(world, a, routes[a], b, routes[b], move.mine, move.theirs)
         return gain if gain > (-math.inf if placing is not None else EPS) else None
-    gain = (world.route_cost(a, routes[a]) + world.route_cost(b, routes[b])
-            - world.route_cost(a, move.mine) - world.route_cost(b, move.theirs))
+    gain = sum(world.route_cost(g, routes[g]) - world.route_cost(g, r)
+               for g, r in zip(robots, move.new_routes()))
     return gain if gain > EPS else None
 
 
@@ -380,7 +475,7 @@ def resolve(world: World, routes: Routes, moves: Mapping[int, Sequence[Move]],
     priced = []
     for agent in sorted(moves):
         for rank, move in enumerate(moves[agent]):
-            if move.agent != agent or move.partner not in participants:
+            if move.agent != agent or not participants.issuperset(move.robots()[1:]):
                 continue
             gain = saving(world, routes, move)
             if gain is not None:
@@ -391,12 +486,13 @@ def resolve(world: World, routes: Routes, moves: Mapping[int, Sequence[Move]],
     placed: set[int] = set()
     accepted = []
     for *_, placing, move in sorted(priced, key=lambda item: item[:4]):
-        if move.agent in touched or move.partner in touched or placing in placed:
+        if touched.intersection(move.robots()) or placing in placed:
             continue
         if placing is not None:
             placed.add(placing)
-        touched |= {move.agent, move.partner}
-        new[move.agent], new[move.partner] = move.mine, move.theirs
+        touched.update(move.robots())
+        for g, route in zip(move.robots(), move.new_routes()):
+            new[g] = route
         accepted.append(move)
     return tuple(new), accepted
 
@@ -458,6 +554,7 @@ class ExchangeAgent:
         self.accepted: list[tuple[int, Move]] = []  # (iteration, move), for inspection
         self.refine_start = REFINE_START
         self._own_route: tuple[tuple[int, ...], tuple[int, ...]] | None = None  # (inner, refined)
+        self._memo: dict[Any, Any] = {}  # this robot's priced triples (propose)
 
     # ----------------------------------------------------------------- Allocator API
     def local_step(self) -> None:
@@ -472,7 +569,8 @@ class ExchangeAgent:
             slot = self._store.setdefault((self._iteration, self._digest), {})
             if self.agent_id not in slot:
                 slot[self.agent_id] = propose(self.world, self._routes, self.agent_id,
-                                              self._participants, self.neighbours)
+                                              self._participants, self.neighbours,
+                                              memo=self._memo)
 
     def outgoing_state(self) -> AgentState:
         state = self.inner.outgoing_state()
@@ -585,10 +683,20 @@ class ExchangeAgent:
 def _moves_to_wire(key: tuple[int, str], agent: int,
                    moves: Sequence[Move]) -> dict[str, Any]:
     return {"agent": agent, "iteration": key[0], "digest": key[1],
-            "proposals": [{"partner": m.partner, "mine": list(m.mine),
-                           "theirs": list(m.theirs)} for m in moves]}
+            "proposals": [_move_to_wire(m) for m in moves]}
+
+
+def _move_to_wire(move: Move) -> dict[str, Any]:
+    out: dict[str, Any] = {"partner": move.partner, "mine": list(move.mine),
+                           "theirs": list(move.theirs)}
+    if move.others:  # three-route moves only: pairs' states stay as they were
+        out["others"] = [{"agent": g, "tasks": list(r)} for g, r in move.others]
+    return out
 
 
 def _moves_from_wire(agent: int, item: Mapping[str, Any]) -> tuple[Move, ...]:
     return tuple(Move(agent, int(p["partner"]), tuple(int(t) for t in p["mine"]),
-                      tuple(int(t) for t in p["theirs"])) for p in item["proposals"])
+                      tuple(int(t) for t in p["theirs"]),
+                      tuple((int(o["agent"]), tuple(int(t) for t in o["tasks"]))
+                            for o in p.get("others", ())))
+                 for p in item["proposals"])
