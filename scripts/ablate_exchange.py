@@ -45,6 +45,7 @@ MODES: dict[str, tuple[str, dict[str, Any], bool, dict[str, Any]]] = {
     "gaca +exchange (segments of 8)": ("gaca", {"exchange": True}, True, {"MAX_SEGMENT": 8}),
     "gaca +exchange (any segment)": ("gaca", {"exchange": True}, True, {"MAX_SEGMENT": 10**6}),
     "gaca +exchange (no exact pairs)": ("gaca", {"exchange": True}, True, {"EXACT_PAIR": 0}),
+    "gaca +exchange (no triples)": ("gaca", {"exchange": True}, True, {"EXACT_TRIPLE": 0}),
     "gaca +exchange (3 proposals)": ("gaca", {"exchange": True}, True, {"PROPOSALS": 3}),
     "gaca +exchange (inner routes announced)": ("gaca", {"exchange": True}, True,
                                                 {"REFINE_START": False}),

@@ -4,7 +4,8 @@
 Per size (robots x tasks; the paper sizes draw their task counts as the paper does) and
 world: GACA (+refine, +exchange, +exchange +refine), CBBA min-sum, cluster first route
 second (k-means, Hungarian matching, refined routes), PyVRP for 1 s, 10 s and for the CPU
-time GACA + exchange + refine took on that world, and the MILP oracle with
+time GACA + exchange + refine took on that world (and 60 s, a best known that holds up
+on a loaded machine, where wall-clock limits shrink), and the MILP oracle with
 ``--oracle-limit``. The best known cost of a world is the oracle's when it proves
 optimality within its limit, else the cheapest centralized run (PyVRP, the oracle's unproven
 incumbent). Printed per size and method: percent of the best known (median, IQR, 5th
@@ -113,6 +114,7 @@ METHODS: dict[str, tuple[bool, Method]] = {
     "cluster": (True, _cluster),
     "pyvrp 1 s": (True, _pyvrp(1.0)),
     "pyvrp 10 s": (True, _pyvrp(10.0)),
+    "pyvrp 60 s": (True, _pyvrp(60.0)),  # a reference that holds up on a loaded machine
     "pyvrp @ gaca cpu": (True, _pyvrp(None)),
     "milp": (True, _oracle),
 }
