@@ -51,6 +51,9 @@ PROPOSALS = 1
 REFINE_START = True
 
 Routes = tuple[tuple[int, ...], ...]
+#: A priced proposal before it becomes a :class:`Move`: (change of total length, the
+#: other robots it involves, the new routes of the proposer and of those robots).
+_Found = tuple[float, tuple[int, ...], Routes]
 
 
 @dataclass(frozen=True)
@@ -311,12 +314,11 @@ def _best_triple(world: World, robots: tuple[int, int, int],
 
 
 def _triple_moves(world: World, routes: Sequence[Sequence[int]], agent: int,
-                  near: Sequence[int], memo: dict[Any, Any]) -> list[tuple[float, tuple[int, ...],
-                                                                          Routes]]:
+                  near: Sequence[int], memo: dict[Any, Any]) -> list[_Found]:
     """``agent``'s improving exact re-optimisations with two of its ``near`` partners
     (``(delta, (b, c), new routes)``); ``memo`` keeps each triple's result while its three
     routes stay the same (the robot's own cache: most routes survive an iteration)."""
-    found = []
+    found: list[_Found] = []
     for i, b in enumerate(near):
         for c in near[i + 1:]:
             three = (tuple(routes[agent]), tuple(routes[b]), tuple(routes[c]))
@@ -364,7 +366,7 @@ def propose(world: World, routes: Sequence[Sequence[int]], agent: int,
     if not world.homogeneous:
         return _propose_scored(world, routes, agent, partners(world, routes, agent,
                                                               candidates, k), limit)
-    found: list[tuple[float, tuple[int, ...], Routes]] = []
+    found: list[_Found] = []
     near = partners(world, routes, agent, candidates, k)
     for b in near:
         theirs = tuple(routes[b])
