@@ -10,6 +10,7 @@ split between nodes and their shared helpers).
 
 from __future__ import annotations
 
+import gc
 from typing import Sequence
 
 import rclpy
@@ -46,6 +47,10 @@ def spin_until_shutdown(nodes: Sequence[Node]) -> None:
         for node in nodes:
             executor.add_node(node)
         startup.announce_heard(nodes)
+        # what start-up made (modules, nodes, codecs) lives as long as the process: frozen,
+        # the cyclic collector no longer walks it every time a round's garbage triggers
+        # a full collection (~30 ms a time in a robot process)
+        gc.freeze()
         # spin_once in a loop: the events executor's spin() dispatches nothing in rclpy 7.1.6
         while rclpy.ok():
             executor.spin_once(timeout_sec=0.5)

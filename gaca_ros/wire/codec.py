@@ -82,11 +82,17 @@ class Codec:
     def _encode(self, kind: str, data: dict[str, Any], ctx: Ctx) -> str:
         entry = self._kinds[kind]
         wire = entry.node.encode({"kind": kind, "v": entry.version, **data}, ctx)
-        entry.node.decode(wire, ctx)  # what we send must pass the receivers' checks
         try:
-            return json.dumps(wire, separators=(",", ":"), allow_nan=False)
-        except ValueError as exc:
-            raise CodecError("nan", str(exc)) from None
+            text = json.dumps(wire, separators=(",", ":"), allow_nan=False)
+        except (ValueError, TypeError) as exc:
+            entry.node.decode(wire, ctx)  # names the field, as a receiver would
+            raise CodecError("nan" if isinstance(exc, ValueError) else "schema",
+                             str(exc)) from None
+        # what we send must pass the receivers' checks: the text the native pass accepts
+        # they accept (a third of the node walk's CPU); what it refuses the nodes judge
+        if self._native(kind, text, ctx) is None:
+            entry.node.decode(wire, ctx)
+        return text
 
     def _parse(self, kind: str, text: str | bytes, max_bytes: int) -> dict[str, Any]:
         check_size(text, max_bytes)

@@ -53,16 +53,17 @@ def parse_state(state: AgentState) -> Heard:
     heard = _PARSED.get(state)
     if heard is None:
         payload = state.payload
-        idx = [int(t) for t in payload["undo"]["tasks"]]
+        idx = list(map(int, payload["undo"]["tasks"]))
         assert state.o is not None, "a GACA state carries o (checked on receipt)"
         own = Delta(tuple(idx), tuple(state.z[idx].tolist()), tuple(state.o[idx].tolist()),
                     tuple(state.y[idx].tolist()), joins=tuple(payload.get("joins", ())))
         relay = tuple((int(r["iteration"]), int(r["agent"]), str(r["digest"]),
                        Delta.from_wire(r)) for r in payload["relay"])
+        # map(int, ...): one C loop per list, where a generator costs a frame per agent
         heard = _PARSED[state] = Heard(
             int(payload["iteration"]), str(payload["digest"]),
-            frozenset(int(m) for m in payload["live"]), own, relay,
-            frozenset(int(m) for m in payload["need"]))
+            frozenset(map(int, payload["live"])), own, relay,
+            frozenset(map(int, payload["need"])))
     return heard
 
 

@@ -16,13 +16,12 @@ More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.nodes.robot``
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
 from collections import Counter, deque
 from contextlib import suppress
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import lru_cache, partial
 from typing import Callable, Protocol, Sequence
 
 import rclpy
@@ -43,6 +42,7 @@ from gaca_ros.ros.protocol.limits import WorkLimits
 from gaca_ros.ros.protocol.rejects import log_rejected
 from gaca_ros.ros.protocol.rounds import Outcome, RoundSync, RoundTiming, start_world
 from gaca_ros.ros.nodes.diagnostics import publish_status
+from gaca_ros.ros.nodes.worker import Worker
 from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.ros.runtime import spin_until_shutdown, start_process
 from gaca_ros.service import ORACLE_LABEL
@@ -133,35 +133,6 @@ class WorldRun:
         return dict(out)
 
 
-class _Worker:
-    """One thread that runs a robot's allocation jobs, one at a time, in submission order.
-
-    A job that raises is reported to ``on_error`` and the thread goes on: a robot whose
-    worker died would look alive and never allocate again.
-    """
-
-    def __init__(self, name: str, on_error: Callable[[Exception], None]) -> None:
-        self._jobs: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
-        self._on_error = on_error
-        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
-        self._thread.start()
-
-    def submit(self, job: Callable[[], None]) -> None:
-        self._jobs.put(job)
-
-    def close(self, timeout: float) -> None:
-        self._jobs.put(None)
-        if self._thread is not threading.current_thread():
-            self._thread.join(timeout)
-
-    def _loop(self) -> None:
-        while (job := self._jobs.get()) is not None:
-            try:
-                job()
-            except Exception as exc:  # noqa: BLE001 - see the class docstring
-                self._on_error(exc)
-
-
 class Traffic(Protocol):
     """What a robot's received and published states pass through, when it is given one
     (``RobotNode.traffic``): the fault injector of test and experiment fleets."""
@@ -211,8 +182,9 @@ class RobotNode(Node):
         self._done: list[str] = []
         self._echoes: deque[str] = deque(maxlen=ECHO_MEMORY)
         self._echo_lock = threading.Lock()
-        self._worker = _Worker(f"{self.get_name()}-allocator", on_error=lambda exc: (
-            self.get_logger().error(f"allocation job failed: {exc!r}")))
+        self._worker: Worker[tuple[WorldRun, StateMessage]] = Worker(
+            f"{self.get_name()}-allocator", self._offer_states, on_error=lambda exc: (
+                self.get_logger().error(f"allocation job failed: {exc!r}")))
 
         self._early: deque[str] = self._early_memory()
         self._flood = FloodMeter()
@@ -340,7 +312,7 @@ class RobotNode(Node):
                 self.get_logger().warning(flooded)
             return
         self._peers.add(state.sender)
-        self._worker.submit(lambda: self._step(run, lambda now: self._offer(run, state, now)))
+        self._worker.submit_item((run, state))
 
     def _on_tick(self) -> None:
         if self.traffic is not None:
@@ -370,6 +342,12 @@ class RobotNode(Node):
         run.sync = started
         run.waiting_since = now
         self._start_when_matched(run, now)
+
+    def _offer_states(self, batch: Sequence[tuple[WorldRun, StateMessage]]) -> None:
+        """Offer received states to their worlds' rounds, in arrival order (one batch of
+        :meth:`Worker.submit_item`), each as its own step."""
+        for run, state in batch:
+            self._step(run, partial(self._offer, run, state))
 
     def _offer(self, run: WorldRun, state: StateMessage, now: float) -> Sequence[StateMessage]:
         return run.sync.offer(state, now) if run.sync is not None else ()
