@@ -90,23 +90,33 @@ def validate(world: World, base: Allocation, config: GacaConfig, sender: int,
 
 
 def _validated(world: World, base: Allocation, config: GacaConfig, sender: int,
-               delta: Delta) -> tuple[Action, tuple[np.ndarray, ...]] | None:
-    """:func:`validate`, with the lists the action produces (the commit needs them too)."""
-    z, o, y = delta.lists(base)
-    block = np.flatnonzero((z == sender) & (base.z != sender))
-    if block.size == 0:
+               delta: Delta) -> tuple[Action, Delta] | None:
+    """:func:`validate`, with the change the action makes to ``base`` (the commit needs it).
+
+    Read in delta space: outside its tasks a proposal's lists are the base's, so the block
+    it claims and the equality of its lists with the action's are decided on its few
+    entries instead of on full-length lists (the receiver's cost of each peer's state)."""
+    entries = delta.entries()  # a task listed twice: the last entry, as a list write
+    base_z = base.z.tolist()
+    # the claimed block in visiting order: by order value, ties by task (a stable sort)
+    ordered = tuple(sorted((t for t, (z, _, _) in sorted(entries.items())
+                            if z == sender and base_z[t] != sender),
+                           key=lambda t: entries[t][1]))
+    if not ordered:
         return None
-    ordered = tuple(int(t) for t in block[np.argsort(o[block], kind="stable")])
-    sources = set(base.z[list(ordered)].tolist())
+    sources = {base_z[t] for t in ordered}
     if len(sources) != 1:
         return None
     action = candidate_table(world, base, config).match(sender, ordered, sources.pop())
     if action is None:
         return None
-    lists = apply_action(world, groups_of(world, config.grouping), base, action, config)
-    if not all(np.array_equal(mine, theirs) for mine, theirs in zip(lists, (z, o, y))):
+    change = Delta.between(base, *apply_action(world, groups_of(world, config.grouping),
+                                               base, action, config))
+    base_o, base_y = base.o.tolist(), base.y.tolist()
+    changed = {t: v for t, v in entries.items() if v != (base_z[t], base_o[t], base_y[t])}
+    if change.entries() != changed:  # the lists differ from the action's somewhere
         return None
-    return action, lists
+    return action, change
 
 
 def commit_iteration(world: World, base: Allocation, config: GacaConfig,
@@ -132,8 +142,8 @@ def _commit(world: World, base: Allocation, config: GacaConfig,
                 invalid.append(sender)
             proposals.append(Proposal(sender, base))
             continue
-        action, lists = checked
-        proposals.append(Proposal(sender, base, action, Delta.between(base, *lists)))
+        action, change = checked
+        proposals.append(Proposal(sender, base, action, change))
     if all(p.action is None for p in proposals) and not lost and not joined:
         return Outcome(base, False, (), tuple(invalid))
     winners: list[int] = []
