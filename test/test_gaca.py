@@ -10,8 +10,9 @@ from hypothesis import strategies as st
 from gaca_ros.core.gaca import GacaAgent, GacaConfig
 from gaca_ros.core.gaca.actions import Action, CandidateTable, Kind, apply_action
 from gaca_ros.core.gaca.allocation import Allocation
+from gaca_ros.core.gaca import consensus
 from gaca_ros.core.gaca.consensus import (Delta, Proposal, conflict_components,
-                                          conflict_types, resolve)
+                                          conflict_types, conflicts, resolve)
 from gaca_ros.core.gaca.engine import commit_iteration, groups_of, validate
 from gaca_ros.core.generate import random_world
 from gaca_ros.core.metrics import allocation_problems
@@ -273,3 +274,25 @@ def test_message_loss_delays_but_never_changes_the_allocation(loss):
         lossy = simulate(world, "gaca", loss=loss, seed=k)
         assert lossy.converged and lossy.routes == clean.routes
         assert lossy.iterations >= clean.iterations
+
+
+def test_the_short_circuit_conflict_test_agrees_with_the_four_types(monkeypatch):
+    """``conflicts`` (what the conflict graph and the winners use) stops at the first
+    incompatibility: on every pair of proposals of real commits it says what
+    ``conflict_types`` says, and some pairs of each verdict were seen."""
+    seen = {True: 0, False: 0}
+    real = consensus.conflict_components
+
+    def checked(proposals):
+        for k, a in enumerate(proposals):
+            for b in proposals[k + 1:]:
+                verdict = conflicts(a, b)
+                assert verdict == bool(conflict_types(a, b)) == conflicts(b, a)
+                seen[verdict] += 1
+        return real(proposals)
+
+    monkeypatch.setattr(consensus, "conflict_components", checked)
+    for seed in range(3):
+        world = random_world(6, 18, seed=seed)
+        simulate(world, "gaca")
+    assert seen[True] and seen[False]

@@ -112,6 +112,13 @@ class Allocation:
         return cls(z, o, y, n_agents)
 
     @cached_property
+    def entry_lists(self) -> tuple[list[int], list[int], list[float]]:
+        """``z``, ``o`` and ``y`` as Python lists, made once: consensus reads the base's
+        entries one task at a time for every peer's proposal, and each read of a numpy
+        array makes a scalar object."""
+        return self.z.tolist(), self.o.tolist(), self.y.tolist()
+
+    @cached_property
     def digest(self) -> str:
         """Short content hash: two agents with equal digests hold the same allocation."""
         h = hashlib.blake2b(digest_size=8)

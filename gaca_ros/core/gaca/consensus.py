@@ -98,7 +98,7 @@ class Proposal:
                  delta: Delta = EMPTY) -> None:
         self.sender, self.base, self.action, self.delta = sender, base, action, delta
         self.entries = delta.entries()
-        base_z = base.z.tolist() if self.entries else []
+        base_z = base.entry_lists[0]
         claimed, donated, lost, touched = set(), set(), set(), set()
         for task, (z, _, _) in self.entries.items():
             before = base_z[task]
@@ -122,7 +122,8 @@ class Proposal:
         """This sender's ``(z, o)`` for ``task``."""
         entry = self.entries.get(task)
         if entry is None:
-            return int(self.base.z[task]), int(self.base.o[task])
+            base_z, base_o, _ = self.base.entry_lists
+            return base_z[task], base_o[task]
         return entry[0], entry[1]
 
     def phi(self, world: World, mode: str, base_phi: float) -> float:
@@ -174,21 +175,42 @@ def phi_change(world: World, base: Allocation, action: Action,
             + cost(source_owner, source_after) - cost(source_owner, source_before))
 
 
+def _claim(a: Proposal, b: Proposal) -> bool:
+    return not a.claimed.isdisjoint(b.claimed)
+
+
+def _prerequisite(a: Proposal, b: Proposal) -> bool:
+    return not (a.claimed.isdisjoint(b.prerequisite) and b.claimed.isdisjoint(a.prerequisite))
+
+
+def _donation(a: Proposal, b: Proposal) -> bool:
+    return not (a.donated_groups.isdisjoint(b.claimed_groups)
+                and b.donated_groups.isdisjoint(a.claimed_groups))
+
+
+def _ordering(a: Proposal, b: Proposal) -> bool:
+    shared = a.touched_groups & b.touched_groups
+    if not shared:
+        return False
+    base_z = a.base.entry_lists[0]
+    tasks = {t for t in (*a.entries, *b.entries) if base_z[t] in shared}
+    return any(a.value(t) != b.value(t) for t in tasks)
+
+
+#: The paper's four incompatibilities (:data:`CONFLICT_TYPES`), cheapest test first.
+_CONFLICTS = (("claim", _claim), ("prerequisite", _prerequisite), ("donation", _donation),
+              ("ordering", _ordering))
+
+
 def conflict_types(a: Proposal, b: Proposal) -> set[str]:
     """Which of the paper's four incompatibilities hold between two senders."""
-    found: set[str] = set()
-    if a.claimed & b.claimed:
-        found.add("claim")
-    if a.claimed & b.prerequisite or b.claimed & a.prerequisite:
-        found.add("prerequisite")
-    if a.donated_groups & b.claimed_groups or b.donated_groups & a.claimed_groups:
-        found.add("donation")
-    shared = a.touched_groups & b.touched_groups
-    if shared:
-        tasks = {t for t in (*a.entries, *b.entries) if int(a.base.z[t]) in shared}
-        if any(a.value(t) != b.value(t) for t in tasks):
-            found.add("ordering")
-    return found
+    return {name for name, holds in _CONFLICTS if holds(a, b)}
+
+
+def conflicts(a: Proposal, b: Proposal) -> bool:
+    """Whether any incompatibility holds (``conflict_types`` is not empty), decided at
+    the first that does: the conflict graph and the winners need no more."""
+    return any(holds(a, b) for _, holds in _CONFLICTS)
 
 
 def conflict_components(proposals: list[Proposal]) -> list[list[Proposal]]:
@@ -213,7 +235,7 @@ def conflict_components(proposals: list[Proposal]) -> list[list[Proposal]]:
                 pairs.add((min(i, k), max(i, k)))
     adj: list[list[int]] = [[] for _ in by_sender]
     for a, b in sorted(pairs):
-        if conflict_types(by_sender[a], by_sender[b]):
+        if conflicts(by_sender[a], by_sender[b]):
             adj[a].append(b)
             adj[b].append(a)
     return [[by_sender[v] for v in comp] for comp in connected_components(adj)]
@@ -240,7 +262,7 @@ def select_winners(component: list[Proposal], world: World, config: GacaConfig,
     while remaining:
         best = pick(remaining)
         winners.append(best)
-        remaining = [p for p in remaining if p is not best and not conflict_types(p, best)]
+        remaining = [p for p in remaining if p is not best and not conflicts(p, best)]
     return winners
 
 
@@ -278,8 +300,9 @@ def _propagate_uncontested(base: Allocation, proposals: list[Proposal], resolved
         return
     claimed = set().union(*(p.claimed for p in proposals))
     first, rest = proposals[0], proposals[1:]
+    base_z = base.entry_lists[0]
     for task, entry in first.entries.items():
-        if task in claimed or int(base.z[task]) in resolved:
+        if task in claimed or base_z[task] in resolved:
             continue
         if all(p.entries.get(task) == entry for p in rest):
             z[task], o[task], y[task] = entry

@@ -97,7 +97,7 @@ def _validated(world: World, base: Allocation, config: GacaConfig, sender: int,
     it claims and the equality of its lists with the action's are decided on its few
     entries instead of on full-length lists (the receiver's cost of each peer's state)."""
     entries = delta.entries()  # a task listed twice: the last entry, as a list write
-    base_z = base.z.tolist()
+    base_z, base_o, base_y = base.entry_lists
     # the claimed block in visiting order: by order value, ties by task (a stable sort)
     ordered = tuple(sorted((t for t, (z, _, _) in sorted(entries.items())
                             if z == sender and base_z[t] != sender),
@@ -112,7 +112,6 @@ def _validated(world: World, base: Allocation, config: GacaConfig, sender: int,
         return None
     change = Delta.between(base, *apply_action(world, groups_of(world, config.grouping),
                                                base, action, config))
-    base_o, base_y = base.o.tolist(), base.y.tolist()
     changed = {t: v for t, v in entries.items() if v != (base_z[t], base_o[t], base_y[t])}
     if change.entries() != changed:  # the lists differ from the action's somewhere
         return None
