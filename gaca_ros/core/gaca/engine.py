@@ -12,8 +12,6 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, Callable, Hashable, Mapping, TypeVar
 
-import numpy as np
-
 from gaca_ros.core.gaca.actions import Action, CandidateTable, apply_action
 from gaca_ros.core.gaca.allocation import Allocation, Groups
 from gaca_ros.core.gaca.config import GacaConfig
