@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import threading
+from collections import Counter
 from pathlib import Path
 from typing import Callable
 
@@ -137,6 +138,27 @@ def test_robots_coordinator_and_oracle_allocate_like_the_simulator(
             [tuple(last.tasks[t]) for t in route]
     markers = listener.got[topics.MARKERS][-1].markers
     assert len([m for m in markers if m.ns == "routes"]) == 3
+
+
+def test_robots_sharing_a_process_decode_each_state_once(executor, spin_until, ros_context,
+                                                         tmp_path, monkeypatch):
+    """Issue 22: of three robots on one executor, two take every state each, but the
+    process decodes and checks each text once; the allocation is still the simulator's."""
+    decoded: Counter[str] = Counter()
+    real = codec.decode_state
+
+    def counting(text, **kwargs):
+        decoded[text] += 1
+        return real(text, **kwargs)
+
+    monkeypatch.setattr(codec, "decode_state", counting)
+    world = random_world(3, 7, seed=21, name="decode-once")
+    _, by_label = _run_team(executor, spin_until, ros_context, tmp_path, [world], "gaca")
+    sim = simulate(world, "gaca")
+    ros = by_label[(world.name, "gaca")]
+    assert (ros.routes, ros.iterations, ros.converged) == \
+        (sim.routes, sim.iterations, sim.converged)
+    assert len(decoded) >= 3 * ros.iterations and set(decoded.values()) == {1}
 
 
 @pytest.mark.parametrize("algorithm", ALGORITHMS)
