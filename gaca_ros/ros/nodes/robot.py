@@ -55,6 +55,9 @@ DONE_MEMORY = 256
 #: round's and their resends, plus the final state, with room for a slow delivery (an
 #: echo that arrives after its text was forgotten is counted as ``spoofed``).
 ECHO_MEMORY = 32
+#: Encoded states remembered per world for resends: a round's, the previous round's (both
+#: resent while a neighbour waits) and the final state.
+ENCODED_MEMORY = 4
 #: Drop reason of a state the schema accepts but the world's semantics do not.
 SEMANTICS = "semantics"
 #: Drop reason of a state claiming this robot's own id that is not its echo.
@@ -120,6 +123,8 @@ class WorldRun:
     received: int = 0
     dropped: Counter[str] = field(default_factory=Counter)
     route: tuple[int, ...] | None = None  # once reported
+    #: the texts of the latest states published, for their resends (see ``_publish``)
+    encoded: dict[StateMessage, str] = field(default_factory=dict)
 
     def drop_counts(self) -> dict[str, int]:
         """Messages dropped in this world, per reason (node and synchroniser).
@@ -439,8 +444,13 @@ class RobotNode(Node):
         if self.traffic is not None:
             self.traffic.publishing(message.round)
         world = run.world.world
-        text = self.trust.seal_to_robots(codec.encode_state(
-            message, n_agents=world.n_agents, n_tasks=world.n_tasks), range(world.n_agents))
+        body = run.encoded.get(message)
+        if body is None:  # a resend (the same message again) is not encoded again
+            body = codec.encode_state(message, n_agents=world.n_agents, n_tasks=world.n_tasks)
+            if len(run.encoded) >= ENCODED_MEMORY:
+                del run.encoded[next(iter(run.encoded))]
+            run.encoded[message] = body
+        text = self.trust.seal_to_robots(body, range(world.n_agents))
         with self._echo_lock:
             self._echoes.append(text)
         self._state_pub.publish(String(data=text))
