@@ -7,10 +7,8 @@ import copy
 import dataclasses
 import random
 import tempfile
-from contextlib import contextmanager, nullcontext
 from pathlib import Path
-from typing import Callable, Iterator
-from unittest import mock
+from typing import Callable
 
 import numpy as np
 import pytest
@@ -128,24 +126,9 @@ def _swap_orders(state: AgentState) -> AgentState:
         "y": [0.0], "lost": False, "joins": []}])), r"relay\[0\]\.o"),
     (lambda s: _edit_payload(s, lambda p: p.pop("undo")), "payload"),
 ])
-@pytest.mark.parametrize("vectorised", [False, True])
-def test_semantically_bad_gaca_states_are_refused(mutate: Mutation, message: str,
-                                                   vectorised: bool) -> None:
-    with _vectorised_always() if vectorised else nullcontext():
-        with pytest.raises(StateError, match=message):
-            check_state(mutate(_gaca_state()), WORLD.n_agents, WORLD.n_tasks)
-
-
-@contextmanager
-def _vectorised_always() -> Iterator[None]:
-    """Check every list in numpy passes, as in a world of more than ``SMALL_STATE`` tasks
-    (verdicts remembered by the other path forgotten on the way in and out)."""
-    state_checks._encoding_fault.cache_clear()
-    try:
-        with mock.patch.object(state_checks, "SMALL_STATE", -1):
-            yield
-    finally:
-        state_checks._encoding_fault.cache_clear()
+def test_semantically_bad_gaca_states_are_refused(mutate: Mutation, message: str) -> None:
+    with pytest.raises(StateError, match=message):
+        check_state(mutate(_gaca_state()), WORLD.n_agents, WORLD.n_tasks)
 
 
 def test_cbba_states_with_foreign_winners_or_nan_bids_are_refused() -> None:
@@ -284,19 +267,11 @@ def _numbers_every_run(z: list[int], o: list[int]) -> bool:
 @given(st.integers(1, 8).flatmap(lambda m: st.tuples(
     st.lists(st.integers(-m, 2), min_size=m, max_size=m),
     st.lists(st.integers(0, m - 1), min_size=m, max_size=m))))
-def test_both_order_checks_are_the_rule_they_state(lists):
-    """The plain-Python check of short lists and the vectorised one of long lists: the
-    rule's verdict, with the same message."""
+def test_the_vectorised_order_check_is_the_rule_it_states(lists):
     z, o = lists
-
-    def verdict() -> str | None:
-        try:
-            state_checks._gaca_encoding("lists", np.array(z), np.array(o))
-        except StateError as exc:
-            return str(exc)
-        return None
-
-    short = verdict()
-    with _vectorised_always():
-        assert verdict() == short
-    assert (short is None) == _numbers_every_run(z, o)
+    try:
+        state_checks._gaca_encoding("lists", np.array(z), np.array(o))
+        passed = True
+    except StateError:
+        passed = False
+    assert passed == _numbers_every_run(z, o)

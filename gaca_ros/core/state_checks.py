@@ -12,8 +12,6 @@ one gets the shape check alone.
 
 from __future__ import annotations
 
-import math
-from collections import Counter
 from functools import lru_cache
 from typing import Any, Mapping, Sequence
 
@@ -33,19 +31,8 @@ def _ints_within(name: str, values: np.ndarray | Sequence[int], low: int, high: 
         raise StateError(f"{name}: value {int(bad)} outside {low}..{high}")
 
 
-#: Lists of a state up to this long are checked in plain Python: for a paper world's
-#: 40-80 tasks a loop costs less than numpy's per-call overhead (a dozen calls a state,
-#: 19 states a round); longer lists are checked in vectorised passes, to the same verdicts.
-SMALL_STATE = 256
-
-
 def _timestamps(s: np.ndarray) -> None:
-    if len(s) <= SMALL_STATE:
-        values = s.tolist()
-        fine = not values or (all(map(math.isfinite, values)) and min(values) >= 0)
-    else:
-        fine = bool(np.isfinite(s).all() and s.min() >= 0)
-    if not fine:
+    if s.size and not (np.isfinite(s).all() and s.min() >= 0):
         raise StateError("s: timestamps must be finite and non-negative")
 
 
@@ -75,10 +62,7 @@ def _gaca_values(where: str, tasks: Sequence[int] | None, z: Any, o: Any, y: Any
 
 def _gaca_array_values(z: np.ndarray, o: np.ndarray, y: np.ndarray, n_agents: int,
                        n_tasks: int) -> None:
-    """:func:`_gaca_values` of a state's own lists, vectorised when they are long."""
-    if len(z) <= SMALL_STATE:
-        _gaca_values("state", None, z.tolist(), o.tolist(), y.tolist(), n_agents, n_tasks)
-        return
+    """:func:`_gaca_values` of a state's own lists, vectorised."""
     for name, arr, low, high in (("z", z, -n_tasks, n_agents - 1), ("o", o, 0, n_tasks - 1)):
         if arr.size and (arr.min() < low or arr.max() > high):
             _ints_within(f"state.{name}", arr.tolist(), low, high)
@@ -116,8 +100,6 @@ def _encoding_fault(z_bytes: bytes, o_bytes: bytes) -> str | None:
     n = len(z)
     if n == 0:
         return None
-    if n <= SMALL_STATE:
-        return _small_encoding_fault(z.tolist(), o.tolist())
     labels = z - z.min()
     counts = np.bincount(labels)
     if not ((o < counts[labels]).all() and np.bincount(labels * n + o).max() == 1):
@@ -128,20 +110,6 @@ def _encoding_fault(z_bytes: bytes, o_bytes: bytes) -> str | None:
     if wrong.any():
         label = int(z[unassigned[np.argmax(wrong)]])
         return f"unassigned id {label} does not name the smallest task of its run"
-    return None
-
-
-def _small_encoding_fault(z: list[int], o: list[int]) -> str | None:
-    """:func:`_encoding_fault` of short lists in plain Python: the same verdicts and
-    messages (the first wrong unassigned id in task order)."""
-    counts = Counter(z)
-    if len(set(zip(z, o))) != len(z) or any(k >= counts[g] for g, k in zip(z, o)):
-        return "the order list o does not number a route 0..k-1"
-    for task, label in enumerate(z):
-        if label < 0:
-            named = -1 - label
-            if named > task or z[named] != label:
-                return f"unassigned id {label} does not name the smallest task of its run"
     return None
 
 
