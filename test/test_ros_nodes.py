@@ -127,15 +127,21 @@ def test_robots_coordinator_and_oracle_allocate_like_the_simulator(
     log = [json.loads(line) for line in (tmp_path / "oracle.jsonl").read_text().splitlines()]
     assert {entry["world"] for entry in log} == {w.name for w in worlds}
     assert json.loads((tmp_path / "summary.json").read_text())["failed"] == 0
-    spin_until(lambda: listener.got[topics.MARKERS] and all(
-        listener.got[topics.route_topic(i)] for i in range(3)))
     last = worlds[-1]
+    routes = by_label[(last.name, ros.algorithm)].routes
+
+    def poses(robot: int) -> list[tuple[float, float]] | None:
+        got = listener.got[topics.route_topic(robot)]
+        return [(p.pose.position.x, p.pose.position.y) for p in got[-1].poses] if got else None
+
+    # a robot publishes its route after its result: the last world's may still be on its
+    # way when the coordinator is done (the first world's paths alone do not say it came)
+    spin_until(lambda: listener.got[topics.MARKERS] and all(
+        poses(i) == [tuple(last.tasks[t]) for t in routes[i]] for i in range(3)),
+        "every robot's path of the last world")
     for robot in robots:
-        path = listener.got[topics.route_topic(robot.robot_id)][-1]
-        route = by_label[(last.name, ros.algorithm)].routes[robot.robot_id]
-        assert path.header.frame_id == topics.FRAME_ID
-        assert [(p.pose.position.x, p.pose.position.y) for p in path.poses] == \
-            [tuple(last.tasks[t]) for t in route]
+        assert listener.got[topics.route_topic(robot.robot_id)][-1].header.frame_id == \
+            topics.FRAME_ID
     markers = listener.got[topics.MARKERS][-1].markers
     assert len([m for m in markers if m.ns == "routes"]) == 3
 

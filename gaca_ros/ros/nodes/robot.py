@@ -485,11 +485,12 @@ class RobotNode(Node):
                               received=run.received, resends=resends, timeouts=timeouts,
                               catch_ups=catch_ups, lost_peers=lost,
                               dropped=run.drop_counts()))
+        # done before the result is out: whoever got the result reads the status "done"
+        run.route = tuple(route)
+        self._done = [*self._done[-DONE_MEMORY + 1:], world_msg.world_id]
         self._result_pub.publish(String(data=self.trust.seal(
             codec.encode_result(result, n_tasks=world.n_tasks))))
         self._route_pub.publish(self._path(world_msg, route))
-        run.route = tuple(route)
-        self._done = [*self._done[-DONE_MEMORY + 1:], world_msg.world_id]
         self.get_logger().info(
             f"world {world_msg.world_id}: {len(route)} task(s), cost {result.cost:.3f}, "
             f"iterations {outcome.iterations}, rounds {outcome.rounds}, "
