@@ -16,13 +16,12 @@ More (design notes, measurements): docs/modules.md, ``gaca_ros.ros.nodes.robot``
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
 from collections import Counter, deque
 from contextlib import suppress
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import lru_cache, partial
 from typing import Callable, Protocol, Sequence
 
 import rclpy
@@ -43,6 +42,7 @@ from gaca_ros.ros.protocol.limits import WorkLimits
 from gaca_ros.ros.protocol.rejects import log_rejected
 from gaca_ros.ros.protocol.rounds import Outcome, RoundSync, RoundTiming, start_world
 from gaca_ros.ros.nodes.diagnostics import publish_status
+from gaca_ros.ros.nodes.worker import Worker
 from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.ros.runtime import spin_until_shutdown, start_process
 from gaca_ros.service import ORACLE_LABEL
@@ -55,6 +55,9 @@ DONE_MEMORY = 256
 #: round's and their resends, plus the final state, with room for a slow delivery (an
 #: echo that arrives after its text was forgotten is counted as ``spoofed``).
 ECHO_MEMORY = 32
+#: Encoded states remembered per world for resends: a round's, the previous round's (both
+#: resent while a neighbour waits) and the final state.
+ENCODED_MEMORY = 4
 #: Drop reason of a state the schema accepts but the world's semantics do not.
 SEMANTICS = "semantics"
 #: Drop reason of a state claiming this robot's own id that is not its echo.
@@ -120,6 +123,8 @@ class WorldRun:
     received: int = 0
     dropped: Counter[str] = field(default_factory=Counter)
     route: tuple[int, ...] | None = None  # once reported
+    #: the texts of the latest states published, for their resends (see ``_publish``)
+    encoded: dict[StateMessage, str] = field(default_factory=dict)
 
     def drop_counts(self) -> dict[str, int]:
         """Messages dropped in this world, per reason (node and synchroniser).
@@ -131,35 +136,6 @@ class WorldRun:
         if self.sync is not None:
             out.update(dict(self.sync.counters.dropped))
         return dict(out)
-
-
-class _Worker:
-    """One thread that runs a robot's allocation jobs, one at a time, in submission order.
-
-    A job that raises is reported to ``on_error`` and the thread goes on: a robot whose
-    worker died would look alive and never allocate again.
-    """
-
-    def __init__(self, name: str, on_error: Callable[[Exception], None]) -> None:
-        self._jobs: queue.SimpleQueue[Callable[[], None] | None] = queue.SimpleQueue()
-        self._on_error = on_error
-        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
-        self._thread.start()
-
-    def submit(self, job: Callable[[], None]) -> None:
-        self._jobs.put(job)
-
-    def close(self, timeout: float) -> None:
-        self._jobs.put(None)
-        if self._thread is not threading.current_thread():
-            self._thread.join(timeout)
-
-    def _loop(self) -> None:
-        while (job := self._jobs.get()) is not None:
-            try:
-                job()
-            except Exception as exc:  # noqa: BLE001 - see the class docstring
-                self._on_error(exc)
 
 
 class Traffic(Protocol):
@@ -211,8 +187,9 @@ class RobotNode(Node):
         self._done: list[str] = []
         self._echoes: deque[str] = deque(maxlen=ECHO_MEMORY)
         self._echo_lock = threading.Lock()
-        self._worker = _Worker(f"{self.get_name()}-allocator", on_error=lambda exc: (
-            self.get_logger().error(f"allocation job failed: {exc!r}")))
+        self._worker: Worker[tuple[WorldRun, StateMessage]] = Worker(
+            f"{self.get_name()}-allocator", self._offer_states, on_error=lambda exc: (
+                self.get_logger().error(f"allocation job failed: {exc!r}")))
 
         self._early: deque[str] = self._early_memory()
         self._flood = FloodMeter()
@@ -340,7 +317,7 @@ class RobotNode(Node):
                 self.get_logger().warning(flooded)
             return
         self._peers.add(state.sender)
-        self._worker.submit(lambda: self._step(run, lambda now: self._offer(run, state, now)))
+        self._worker.submit_item((run, state))
 
     def _on_tick(self) -> None:
         if self.traffic is not None:
@@ -370,6 +347,12 @@ class RobotNode(Node):
         run.sync = started
         run.waiting_since = now
         self._start_when_matched(run, now)
+
+    def _offer_states(self, batch: Sequence[tuple[WorldRun, StateMessage]]) -> None:
+        """Offer received states to their worlds' rounds, in arrival order (one batch of
+        :meth:`Worker.submit_item`), each as its own step."""
+        for run, state in batch:
+            self._step(run, partial(self._offer, run, state))
 
     def _offer(self, run: WorldRun, state: StateMessage, now: float) -> Sequence[StateMessage]:
         return run.sync.offer(state, now) if run.sync is not None else ()
@@ -461,8 +444,13 @@ class RobotNode(Node):
         if self.traffic is not None:
             self.traffic.publishing(message.round)
         world = run.world.world
-        text = self.trust.seal_to_robots(codec.encode_state(
-            message, n_agents=world.n_agents, n_tasks=world.n_tasks), range(world.n_agents))
+        body = run.encoded.get(message)
+        if body is None:  # a resend (the same message again) is not encoded again
+            body = codec.encode_state(message, n_agents=world.n_agents, n_tasks=world.n_tasks)
+            if len(run.encoded) >= ENCODED_MEMORY:
+                del run.encoded[next(iter(run.encoded))]
+            run.encoded[message] = body
+        text = self.trust.seal_to_robots(body, range(world.n_agents))
         with self._echo_lock:
             self._echoes.append(text)
         self._state_pub.publish(String(data=text))
@@ -497,11 +485,12 @@ class RobotNode(Node):
                               received=run.received, resends=resends, timeouts=timeouts,
                               catch_ups=catch_ups, lost_peers=lost,
                               dropped=run.drop_counts()))
+        # done before the result is out: whoever got the result reads the status "done"
+        run.route = tuple(route)
+        self._done = [*self._done[-DONE_MEMORY + 1:], world_msg.world_id]
         self._result_pub.publish(String(data=self.trust.seal(
             codec.encode_result(result, n_tasks=world.n_tasks))))
         self._route_pub.publish(self._path(world_msg, route))
-        run.route = tuple(route)
-        self._done = [*self._done[-DONE_MEMORY + 1:], world_msg.world_id]
         self.get_logger().info(
             f"world {world_msg.world_id}: {len(route)} task(s), cost {result.cost:.3f}, "
             f"iterations {outcome.iterations}, rounds {outcome.rounds}, "
