@@ -304,3 +304,19 @@ def test_bad_task_fields_on_the_wire_are_refused(item, field):
                        "tasks": [{"id": "a", "position": [0, 0], **item}]})
     with pytest.raises(CodecError, match=field.replace("[", r"\[").replace("]", r"\]")):
         wire.decode_tasks(text, now=0.0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_task_waiting_for_room_is_never_reported_unassignable(method):
+    # only robot 0 can lift, one task at a time; the epoch that 'late' starts finds it
+    # full with 'a': 'b' waits for room (not a deadline nobody meets) and is done after
+    s = scenario([{"id": 0, "start": [0, 0], "capabilities": ["lift"], "capacity": 1},
+                  {"id": 1, "start": [0, 5]}],
+                 [{"id": "a", "position": [10, 0], "requires": ["lift"]},
+                  {"id": "b", "position": [12, 0], "requires": ["lift"]},
+                  {"id": "late", "position": [0, 8], "release": 3.0}])
+    run = run_online(s, method)
+    assert [e for e in run.events if e["event"] == "unassignable"] == []
+    figures = summarize(run)
+    assert figures["done"] == 3 and figures["lost"] == [] and figures["unassignable"] == {}
+    assert {_done(run)[t][0] for t in ("a", "b")} == {0}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
@@ -69,6 +70,10 @@ def test_unassigned_reasons():
                                                            {"position": [-1, 0],
                                                             "window": [0, 1.5]}]})
     assert unassigned(tight, [[1]]) == {0: "deadline unreachable beside other tasks"}
+    # an online epoch's full robot (room 0): a matter of capacity, not of the deadline
+    full = dataclasses.replace(world_from_dict({"agents": [[0, 0]], "tasks": [[1, 0]]}),
+                               capacity=(0,))
+    assert unassigned(full, [[]]) == {0: "capacity"}
 
 
 @pytest.mark.parametrize("name", sorted(CASES))

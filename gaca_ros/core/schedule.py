@@ -170,7 +170,10 @@ def _reason(world: World, routes: Routes, task: int) -> str:
     robots = [i for i in robots if math.isfinite(world.agent_dist[i, task])]
     if not robots:
         return "unreachable"
-    robots = [i for i in robots if route_problem(world, i, [task]) is None]
+    # in time alone, whatever the robot holds: a full robot (an online epoch's room 0) is
+    # a matter of capacity, which a finished task lifts, never of the deadline
+    robots = [i for i in robots
+              if visits(world, i, [task])[0].finish <= world.window[task, 1]]
     if not robots:
         return "deadline unreachable"
     robots = [i for i in robots if len(routes[i]) < _room(world, i)]
