@@ -26,7 +26,8 @@ import numpy as np
 
 from gaca_ros.core.insertion import slot_costs
 from gaca_ros.core.interface import UNASSIGNED, AgentState, Allocator
-from gaca_ros.core.objective_moves import best_pair_move, best_placing_move, pair_gain
+from gaca_ros.core.objective_moves import (best_pair_move, best_placing_move,
+                                           best_trading_move, pair_gain)
 from gaca_ros.core.refine import refine_route
 from gaca_ros.core.topology import Adjacency, world_adjacency
 from gaca_ros.core.world import World
@@ -306,7 +307,8 @@ def _propose_scored(world: World, routes: Sequence[Sequence[int]], agent: int,
                     near: Sequence[int], limit: int) -> tuple[Move, ...]:
     """:func:`propose` for a heterogeneous world: with each partner, the cheapest move that
     places a task no route holds, else the best move priced by the world's objective,
-    feasibility kept (``core.objective_moves``); placing moves first (more placed is better,
+    feasibility kept (``core.objective_moves``): a pair move, or a trade of one of the
+    pair's tasks for one no route holds; placing moves first (more placed is better,
     ``schedule.allocation_key``)."""
     free = unplaced(world, routes)
     found = []
@@ -316,7 +318,9 @@ def _propose_scored(world: World, routes: Sequence[Sequence[int]], agent: int,
             if new is not None:
                 found.append((-1, -gain, b, new))
                 continue
-        gain, new = best_pair_move(world, agent, routes[agent], b, routes[b])
+        gain, new = max(best_pair_move(world, agent, routes[agent], b, routes[b]),
+                        best_trading_move(world, agent, routes[agent], b, routes[b], free),
+                        key=lambda priced: priced[0])
         if new is not None and gain > EPS:
             found.append((0, -gain, b, new))
     found.sort(key=lambda item: item[:3])
@@ -339,13 +343,14 @@ def saving(world: World, routes: Sequence[Sequence[int]], move: Move) -> float |
     """How much ``move`` shortens ``routes``; ``None`` unless it is valid: two different
     agents, the same tasks before and after, and a saving above :data:`EPS`. On a
     heterogeneous world the change of its objective, and a move may also add one task no
-    route holds (:func:`placed_by`; any feasible such move is valid, whatever it costs)."""
+    route holds (:func:`placed_by`; any feasible such move is valid, whatever it costs) or
+    trade one of theirs for such a task (:func:`traded_in`)."""
     a, b = move.agent, move.partner
     if a == b or not (0 <= b < len(routes)):
         return None
     placing = placed_by(world, routes, move)
-    if placing is None and sorted(move.mine + move.theirs) != sorted(tuple(routes[a])
-                                                                     + tuple(routes[b])):
+    if placing is None and traded_in(world, routes, move) is None \
+            and sorted(move.mine + move.theirs) != sorted(tuple(routes[a]) + tuple(routes[b])):
         return None
     if not world.homogeneous:  # priced by the objective; -inf when a rule would break
         gain = pair_gain(world, a, routes[a], b, routes[b], move.mine, move.theirs)
@@ -365,7 +370,24 @@ def placed_by(world: World, routes: Sequence[Sequence[int]], move: Move) -> int 
     extra = set(after) - set(before)
     if len(after) != len(before) + 1 or len(set(after)) != len(after) or len(extra) != 1:
         return None
-    task = extra.pop()
+    return _free_task(world, routes, extra.pop())
+
+
+def traded_in(world: World, routes: Sequence[Sequence[int]], move: Move) -> int | None:
+    """The task no route holds that ``move`` brings into its two routes in place of one
+    of theirs (a heterogeneous world's trade), else ``None``."""
+    if world.homogeneous:
+        return None
+    before = tuple(routes[move.agent]) + tuple(routes[move.partner])
+    after = move.mine + move.theirs
+    extra = set(after) - set(before)
+    if len(after) != len(before) or len(set(after)) != len(after) or len(extra) != 1:
+        return None
+    return _free_task(world, routes, extra.pop())
+
+
+def _free_task(world: World, routes: Sequence[Sequence[int]], task: int) -> int | None:
+    """``task`` when it is one of the world's and no route holds it."""
     if not 0 <= task < world.n_tasks or any(task in r for r in routes):
         return None
     return task
@@ -376,7 +398,8 @@ def resolve(world: World, routes: Routes, moves: Mapping[int, Sequence[Move]],
     """One iteration's commit: the valid proposals of every agent, those placing a task
     first (a heterogeneous world's, by :func:`placed_by`), then by decreasing saving (ties:
     lower proposer, then its own order), each accepted unless a route it touches was already
-    touched or the task it places already placed; the new routes and the accepted moves."""
+    touched or the task it places (or trades in) already placed; the new routes and the
+    accepted moves."""
     priced = []
     for agent in sorted(moves):
         for rank, move in enumerate(moves[agent]):
@@ -385,16 +408,17 @@ def resolve(world: World, routes: Routes, moves: Mapping[int, Sequence[Move]],
             gain = saving(world, routes, move)
             if gain is not None:
                 placing = placed_by(world, routes, move)
-                priced.append((placing is None, -gain, agent, rank, placing, move))
+                entering = placing if placing is not None else traded_in(world, routes, move)
+                priced.append((placing is None, -gain, agent, rank, entering, move))
     new = list(routes)
     touched: set[int] = set()
     placed: set[int] = set()
     accepted = []
-    for *_, placing, move in sorted(priced, key=lambda item: item[:4]):
-        if move.agent in touched or move.partner in touched or placing in placed:
+    for *_, entering, move in sorted(priced, key=lambda item: item[:4]):
+        if move.agent in touched or move.partner in touched or entering in placed:
             continue
-        if placing is not None:
-            placed.add(placing)
+        if entering is not None:
+            placed.add(entering)
         touched |= {move.agent, move.partner}
         new[move.agent], new[move.partner] = move.mine, move.theirs
         accepted.append(move)

@@ -16,6 +16,7 @@ sorted route finishes, so the searches terminate.
 
 from __future__ import annotations
 
+import heapq
 import math
 from typing import Sequence
 
@@ -31,6 +32,8 @@ _TIE_WEIGHT = 1e-6
 _SEGMENT = 3
 #: Longest segments two routes trade (a cross exchange; a swap is two of one task).
 _CROSS = 4
+#: Pair moves refined before the best is chosen (their own gain ranks them).
+REFINED = 8
 
 Pair = tuple[tuple[int, ...], tuple[int, ...]]
 
@@ -114,20 +117,24 @@ def _candidates(ra: tuple[int, ...], rb: tuple[int, ...]) -> list[Pair]:
 
 def best_pair_move(world: World, a: int, ra: Sequence[int], b: int,
                    rb: Sequence[int]) -> tuple[float, Pair | None]:
-    """The best move of :func:`_candidates` between routes ``ra`` and ``rb``, both then
-    refined:
-    ``(gain, (new ra, new rb))``, or ``(0, None)`` when none gains."""
+    """The best move of :func:`_candidates` between routes ``ra`` and ``rb`` once both new
+    routes are refined: the :data:`REFINED` best feasible candidates by their own gain are
+    refined and the best of those is ``(gain, (new ra, new rb))``, or ``(0, None)`` when
+    none gains. A candidate that loses as it stands may win once reordered (a task moved
+    to a route whose window order it upsets: measured, a third of the 3-robot worlds below
+    92 % of the optimum left that way)."""
     ra, rb = tuple(ra), tuple(rb)
+    priced = [(pair_gain(world, a, ra, b, rb, new_a, new_b), -i, (new_a, new_b))
+              for i, (new_a, new_b) in enumerate(_candidates(ra, rb))]
     best: tuple[float, Pair | None] = (EPS, None)
-    for new_a, new_b in _candidates(ra, rb):
-        gain = pair_gain(world, a, ra, b, rb, new_a, new_b)
+    for gain, _, (new_a, new_b) in heapq.nlargest(REFINED, priced):
+        if math.isinf(gain):
+            break
+        new = (tuple(refine_scored(world, a, new_a)), tuple(refine_scored(world, b, new_b)))
+        gain = pair_gain(world, a, ra, b, rb, *new)
         if gain > best[0]:
-            best = (gain, (new_a, new_b))
-    if best[1] is None:
-        return 0.0, None
-    new = (tuple(refine_scored(world, a, best[1][0])), tuple(refine_scored(world, b,
-                                                                           best[1][1])))
-    return pair_gain(world, a, ra, b, rb, *new), new
+            best = (gain, new)
+    return (0.0, None) if best[1] is None else best
 
 
 def _placements(world: World, a: int, ra: tuple[int, ...], b: int, rb: tuple[int, ...],
@@ -167,6 +174,32 @@ def best_placing_move(world: World, a: int, ra: Sequence[int], b: int, rb: Seque
     new = (tuple(refine_scored(world, a, best[1][0])), tuple(refine_scored(world, b,
                                                                            best[1][1])))
     return pair_gain(world, a, ra, b, rb, *new), new
+
+
+def best_trading_move(world: World, a: int, ra: Sequence[int], b: int, rb: Sequence[int],
+                      free: Sequence[int]) -> tuple[float, Pair | None]:
+    """The best trade of a task of ``ra`` or ``rb`` for one of ``free`` (in no route): the
+    free task put where it fits best in either route, both then refined; ``(gain, (new ra,
+    new rb))`` or ``(0, None)`` when none gains. As many tasks placed as before: the move
+    for a robot whose capability only it has and whose capacity is full, holding the
+    wrong one of the tasks it alone can do."""
+    ra, rb = tuple(ra), tuple(rb)
+    best: tuple[float, Pair | None] = (EPS, None)
+    for out in ra + rb:
+        pair = (tuple(t for t in ra if t != out), tuple(t for t in rb if t != out))
+        for task in free:
+            for side, (agent, route) in enumerate(((a, pair[0]), (b, pair[1]))):
+                _, pos = best_insertion(world, agent, route, (task,))
+                if pos < 0:
+                    continue
+                grown = list(pair)
+                grown[side] = route[:pos] + (task,) + route[pos:]
+                new = (tuple(refine_scored(world, a, grown[0])),
+                       tuple(refine_scored(world, b, grown[1])))
+                gain = pair_gain(world, a, ra, b, rb, *new)
+                if gain > best[0]:
+                    best = (gain, new)
+    return (0.0, None) if best[1] is None else best
 
 
 def improve(world: World, routes: Sequence[Sequence[int]]) -> list[list[int]]:
