@@ -6,8 +6,11 @@ largest seconds, then, on the proved worlds, each allocator as percent of the op
 paper's 100 * opt / cost, median / p10): greedy insertion, greedy polished by
 ``core.objective_moves.improve``, CBBA, GACA and GACA + exchange + refine. A world where an
 allocator places fewer tasks than the optimum is left out of its percentages and counted
-(``fewer``, per allocator). ``--cache`` keeps oracle answers (JSON lines keyed by world name
-and seed), so a second run, or one with ``--oracle-only`` filling the cache in the
+(``fewer``, per allocator). ``--best-known`` scores every world, proved or not, against
+the oracle's answer (when unproven, its best allocation within the limit: worse than or
+equal to the optimum, so those percentages can only overstate; an allocator placing more
+tasks than it is counted ``+more``). ``--cache`` keeps oracle answers (JSON lines keyed by
+world name and seed), so a second run, or one with ``--oracle-only`` filling the cache in the
 background, costs only the allocators. Figures depend on the machine's load: it is printed.
 
     .venv/bin/python scripts/bench_hetero.py --per-size 200 --sizes 3 5 8 --seed 1 \\
@@ -86,6 +89,8 @@ def main() -> None:
     p.add_argument("--cached-only", action="store_true",
                    help="score only the worlds the cache already holds")
     p.add_argument("--allocators", nargs="+", default=list(ALLOCATORS), choices=ALLOCATORS)
+    p.add_argument("--best-known", action="store_true",
+                   help="score unproved worlds too, against the oracle's best allocation")
     args = p.parse_args()
     cache: dict[str, dict] = {}
     if args.cache is not None and args.cache.exists():
@@ -104,19 +109,20 @@ def main() -> None:
         loads.append(os.getloadavg()[0])
         cell = cells.setdefault((size, objective), {
             "n": 0, "proved": 0, "seconds": [], **{name: [] for name in args.allocators},
-            **{f"{name} fewer": 0 for name in args.allocators}})
+            **{f"{name} fewer": 0 for name in args.allocators},
+            **{f"{name} more": 0 for name in args.allocators}})
         cell["n"] += 1
         cell["seconds"].append(exact["seconds"])
-        if not exact["optimal"]:
+        cell["proved"] += int(exact["optimal"])
+        if not (exact["optimal"] or args.best_known):
             continue
-        cell["proved"] += 1
         placed = sum(map(len, exact["routes"]))
         for name in args.allocators:
             found = ALLOCATORS[name](world)
             if found is None or allocation_problems(world, found):
                 raise SystemExit(f"{name} broke a rule on {world.name}")
-            if sum(map(len, found)) < placed:
-                cell[f"{name} fewer"] += 1
+            if sum(map(len, found)) != placed:
+                cell[f"{name} {'fewer' if sum(map(len, found)) < placed else 'more'}"] += 1
                 continue
             cell[name].append(percent_optimality(objective_value(world, found), exact["cost"]))
     if args.oracle_only:
@@ -124,11 +130,14 @@ def main() -> None:
     print(f"seed {args.seed}; load (1-min average) while scoring: "
           f"{min(loads, default=0):.1f}-{max(loads, default=0):.1f} on {os.cpu_count()} "
           "cores; oracle loads are in the cache")
+    against = "the oracle's answer, proved or not" if args.best_known else "proved optima"
+    print(f"percent of {against}")
     print("| robots | objective | proved | oracle median s | max s | "
           + " | ".join(f"{name} med / p10 (fewer)" for name in args.allocators) + " |")
     print("|---" * (5 + len(args.allocators)) + "|")
     for (size, objective), cell in cells.items():
-        figures = [f"{_quality(cell[name])} ({cell[f'{name} fewer']})"
+        figures = [f"{_quality(cell[name])} ({cell[f'{name} fewer']}"
+                   + (f", +{cell[f'{name} more']})" if cell[f"{name} more"] else ")")
                    for name in args.allocators]
         print(f"| {size} | {objective} | {cell['proved']}/{cell['n']} | "
               f"{statistics.median(cell['seconds']):.1f} | {max(cell['seconds']):.1f} | "

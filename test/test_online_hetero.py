@@ -12,6 +12,7 @@ import math
 
 import pytest
 
+from gaca_ros.core.generate import hetero_world
 from gaca_ros.core.online.epoch import epoch_world, plain_epoch
 from gaca_ros.core.online.generate import hetero_scenario, random_scenario
 from gaca_ros.core.online.robot import OnlineRobot, StartReport
@@ -320,3 +321,16 @@ def test_a_task_waiting_for_room_is_never_reported_unassignable(method):
     figures = summarize(run)
     assert figures["done"] == 3 and figures["lost"] == [] and figures["unassignable"] == {}
     assert {_done(run)[t][0] for t in ("a", "b")} == {0}
+
+
+def test_a_heterogeneous_epoch_runs_the_exchange_after_gaca():
+    # a generated world as a one-epoch scenario (every task released at 0): GACA alone
+    # drives 91.2, its exchange finds the MILP's proven optimum 69.1298 (test_objective_
+    # moves has the same world); options may still turn the exchange off
+    world = hetero_world(3, "distance", seed=0, index=9, name="stuck")
+    s = scenario_from_dict(world.to_dict())
+    alone = summarize(run_online(s, "gaca", options={"exchange": False}))
+    traded = summarize(run_online(s, "gaca"))
+    assert alone["done"] == traded["done"] == world.n_tasks
+    assert traded["cost"] == pytest.approx(69.129811, abs=1e-5)
+    assert alone["cost"] > traded["cost"] + 10.0

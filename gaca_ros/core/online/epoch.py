@@ -141,13 +141,16 @@ def epoch_allocator(algorithm: str, world: World, index: int, options: dict[str,
                     factory: AllocatorFactory | None = None,
                     plans: list[list[int]] | None = None) -> Allocator:
     """Robot ``index``'s allocator of an epoch: ``factory`` when given, else ``algorithm``
-    of ``core.algorithms``, unless the world is heterogeneous and the algorithm does not
-    honour it: then every member computes the same :func:`schedule_allocator` solution
+    of ``core.algorithms``; on a heterogeneous world followed by the decentralized exchange
+    (``core.exchange``; ``options`` may say ``exchange=False``) when the algorithm honours
+    it, else every member computes the same :func:`schedule_allocator` solution
     (``plans``: the roster's previous plans, :func:`incumbent`)."""
     if factory is not None:
         return factory(world, index, **options)
-    if world.homogeneous or hetero_aware(algorithm):
+    if world.homogeneous:
         return make_allocator(algorithm, world, index, **options)
+    if hetero_aware(algorithm):  # the exchange too: moves priced by the objective
+        return make_allocator(algorithm, world, index, **{"exchange": True, **options})
     return schedule_allocator(world, index, plans)
 
 
