@@ -108,9 +108,7 @@ def main() -> None:
             continue
         loads.append(os.getloadavg()[0])
         cell = cells.setdefault((size, objective), {
-            "n": 0, "proved": 0, "seconds": [], **{name: [] for name in args.allocators},
-            **{f"{name} fewer": 0 for name in args.allocators},
-            **{f"{name} more": 0 for name in args.allocators}})
+            "n": 0, "proved": 0, "seconds": [], **{name: [] for name in args.allocators}})
         cell["n"] += 1
         cell["seconds"].append(exact["seconds"])
         cell["proved"] += int(exact["optimal"])
@@ -121,24 +119,33 @@ def main() -> None:
             found = ALLOCATORS[name](world)
             if found is None or allocation_problems(world, found):
                 raise SystemExit(f"{name} broke a rule on {world.name}")
-            if sum(map(len, found)) != placed:
-                cell[f"{name} {'fewer' if sum(map(len, found)) < placed else 'more'}"] += 1
-                continue
-            cell[name].append(percent_optimality(objective_value(world, found), exact["cost"]))
+            count = sum(map(len, found))
+            score = ("fewer" if count < placed else "more" if count > placed
+                     else percent_optimality(objective_value(world, found), exact["cost"]))
+            cell[name].append((exact["optimal"], score))
     if args.oracle_only:
         return
     print(f"seed {args.seed}; load (1-min average) while scoring: "
           f"{min(loads, default=0):.1f}-{max(loads, default=0):.1f} on {os.cpu_count()} "
           "cores; oracle loads are in the cache")
-    against = "the oracle's answer, proved or not" if args.best_known else "proved optima"
-    print(f"percent of {against}")
+    _table(cells, args.allocators, "proved optima", proved_only=True)
+    if args.best_known:
+        _table(cells, args.allocators, "the oracle's answer, proved or not", proved_only=False)
+
+
+def _table(cells: dict[tuple[int, str], dict], allocators: list[str], against: str, *,
+           proved_only: bool) -> None:
+    print(f"\npercent of {against}")
     print("| robots | objective | proved | oracle median s | max s | "
-          + " | ".join(f"{name} med / p10 (fewer)" for name in args.allocators) + " |")
-    print("|---" * (5 + len(args.allocators)) + "|")
+          + " | ".join(f"{name} med / p10 (fewer)" for name in allocators) + " |")
+    print("|---" * (5 + len(allocators)) + "|")
     for (size, objective), cell in cells.items():
-        figures = [f"{_quality(cell[name])} ({cell[f'{name} fewer']}"
-                   + (f", +{cell[f'{name} more']})" if cell[f"{name} more"] else ")")
-                   for name in args.allocators]
+        figures = []
+        for name in allocators:
+            scores = [score for proved, score in cell[name] if proved or not proved_only]
+            fewer, more = scores.count("fewer"), scores.count("more")
+            figures.append(f"{_quality([x for x in scores if isinstance(x, float)])} "
+                           f"({fewer}" + (f", +{more})" if more else ")"))
         print(f"| {size} | {objective} | {cell['proved']}/{cell['n']} | "
               f"{statistics.median(cell['seconds']):.1f} | {max(cell['seconds']):.1f} | "
               + " | ".join(figures) + " |")
