@@ -12,6 +12,7 @@ import math
 
 import pytest
 
+from gaca_ros.core.generate import hetero_world
 from gaca_ros.core.online.epoch import epoch_world, plain_epoch
 from gaca_ros.core.online.generate import hetero_scenario, random_scenario
 from gaca_ros.core.online.robot import OnlineRobot, StartReport
@@ -304,3 +305,32 @@ def test_bad_task_fields_on_the_wire_are_refused(item, field):
                        "tasks": [{"id": "a", "position": [0, 0], **item}]})
     with pytest.raises(CodecError, match=field.replace("[", r"\[").replace("]", r"\]")):
         wire.decode_tasks(text, now=0.0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_task_waiting_for_room_is_never_reported_unassignable(method):
+    # only robot 0 can lift, one task at a time; the epoch that 'late' starts finds it
+    # full with 'a': 'b' waits for room (not a deadline nobody meets) and is done after
+    s = scenario([{"id": 0, "start": [0, 0], "capabilities": ["lift"], "capacity": 1},
+                  {"id": 1, "start": [0, 5]}],
+                 [{"id": "a", "position": [10, 0], "requires": ["lift"]},
+                  {"id": "b", "position": [12, 0], "requires": ["lift"]},
+                  {"id": "late", "position": [0, 8], "release": 3.0}])
+    run = run_online(s, method)
+    assert [e for e in run.events if e["event"] == "unassignable"] == []
+    figures = summarize(run)
+    assert figures["done"] == 3 and figures["lost"] == [] and figures["unassignable"] == {}
+    assert {_done(run)[t][0] for t in ("a", "b")} == {0}
+
+
+def test_a_heterogeneous_epoch_runs_the_exchange_after_gaca():
+    # a generated world as a one-epoch scenario (every task released at 0): GACA alone
+    # drives 91.2, its exchange finds the MILP's proven optimum 69.1298 (test_objective_
+    # moves has the same world); options may still turn the exchange off
+    world = hetero_world(3, "distance", seed=0, index=9, name="stuck")
+    s = scenario_from_dict(world.to_dict())
+    alone = summarize(run_online(s, "gaca", options={"exchange": False}))
+    traded = summarize(run_online(s, "gaca"))
+    assert alone["done"] == traded["done"] == world.n_tasks
+    assert traded["cost"] == pytest.approx(69.129811, abs=1e-5)
+    assert alone["cost"] > traded["cost"] + 10.0
