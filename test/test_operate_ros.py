@@ -280,6 +280,39 @@ def test_the_serving_fleet_writes_its_outputs_and_exits_0_on_sigterm(signed, cli
         if e["event"] == "done"}
 
 
+#: Tasks submitted at once to the four robots (one with a capability: every epoch is a
+#: heterogeneous one). Before the robots kept themselves heard while computing, such an
+#: epoch's steps held a robot's executor for seconds: its peers dropped it, it gave its
+#: route up, and the burst never finished.
+BURST = 60
+
+
+@slow
+def test_a_burst_of_tasks_at_once_is_done_every_task_exactly_once(tmp_path):
+    from gaca_ros.client import FleetClient
+
+    with DomainLease() as lease:
+        fleet = Serving(tmp_path, lease.domain_id, None)
+        try:
+            with FleetClient(domain=lease.domain_id) as burst:
+                burst.wait_for_fleet(60)
+                futures = [burst.submit_async((1.0 + (k % 10) * 2.0, 1.0 + (k // 10) * 3.0))
+                           for k in range(BURST)]
+                deadline = time.monotonic() + 120
+                while not all(f.done() for f in futures) and time.monotonic() < deadline:
+                    time.sleep(0.1)
+                assert all(f.done() for f in futures), "submissions not confirmed"
+                ids = [f.result().id for f in futures]
+                finals = [burst.wait(i, timeout=900) for i in ids]
+            assert [f.status for f in finals] == ["done"] * BURST
+        finally:
+            assert fleet.stop() == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    done = Counter(e["task"] for e in map(json.loads, (
+        tmp_path / "out" / "events.jsonl").read_text().splitlines()) if e["event"] == "done")
+    assert summary["duplicated"] == 0 and all(done[i] == 1 for i in ids), done
+
+
 @slow
 def test_an_insecure_fleet_takes_unsigned_tasks_and_no_fleet_is_exit_1(tmp_path):
     with DomainLease() as lease:

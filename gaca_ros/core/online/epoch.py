@@ -2,8 +2,8 @@
 
 Every roster member builds the epoch's world from the same start reports and the epoch's
 tasks, so nothing here may read a robot's private state or clock. A paper epoch (distance
-objective, plain tasks, robots without capabilities or capacities) is exactly the world the
-homogeneous online layer always built. A heterogeneous one carries the robots' speeds,
+objective, plain tasks, robots without capacities) is exactly the world the homogeneous
+online layer always built. A heterogeneous one carries the robots' speeds,
 capabilities and room (capacity less the tasks each keeps) and the tasks' fields, its times
 counted from ``t0``, the earliest moment a roster member is free (the earliest ``ready``):
 windows shift by ``t0``, and a robot busy with its committed task until ``ready`` starts
@@ -72,10 +72,12 @@ def incumbent(reports: Sequence[StartReport], ids: Sequence[str]) -> list[list[i
 
 
 def plain_epoch(reports: Sequence[StartReport], tasks: Sequence[Task], objective: str) -> bool:
-    """The paper's epoch: its world is the homogeneous one, built as it always was."""
+    """The paper's epoch: its world is the homogeneous one, built as it always was. A
+    robot's capabilities do not make it otherwise while no task of the epoch requires one
+    (every robot can do every task): a burst of 100 plain tasks to a fleet with one 'lift'
+    robot cost each robot 13 s of CPU as a heterogeneous epoch, 0.17 s as this one."""
     return (objective == "distance" and all(t.plain for t in tasks)
-            and not any(r.profile.capabilities or r.profile.capacity is not None
-                        for r in reports))
+            and not any(r.profile.capacity is not None for r in reports))
 
 
 def epoch_world(key: EpochKey, reports: Sequence[StartReport], tasks: Sequence[Task],

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from types import MappingProxyType
 from typing import Any, Callable, Mapping, Sequence
 
@@ -113,6 +114,18 @@ class EpochSpec:
 #: in-process fleet share one world (its distance tables and memos) between robots, as
 #: ``simulate`` does.
 WorldFactory = Callable[[EpochKey, Sequence[StartReport], Sequence[Task], str], World]
+#: Runs one of an epoch's long computations (``work()``: building its world and allocator,
+#: an allocator step, a route's refinement) begun at ``now``; answers its value and the
+#: time after it. In process that is ``now`` (:func:`compute_now`); a driver whose clock
+#: runs on while it computes keeps the robot heard meanwhile (``announce`` from another
+#: thread, ``gaca_ros.ros.nodes.pulse``) and says the later time, so what the robot sends
+#: next is not older than what it sent meanwhile.
+Compute = Callable[[Callable[[], Any], float], tuple[Any, float]]
+
+
+def compute_now(work: Callable[[], Any], now: float) -> tuple[Any, float]:
+    """:data:`Compute` of a driver whose clock stands still while it computes."""
+    return work(), now
 
 
 @dataclass(frozen=True, eq=False)
@@ -156,7 +169,7 @@ class OnlineRobot:
                  settings: OnlineSettings | None = None,
                  world_factory: WorldFactory = epoch_world,
                  allocator_factory: AllocatorFactory | None = None,
-                 profile: Profile = Profile()) -> None:
+                 profile: Profile = Profile(), compute: Compute = compute_now) -> None:
         self.robot_id = robot_id
         self.profile = profile
         self.position: Point = (float(position[0]), float(position[1]))
@@ -167,6 +180,7 @@ class OnlineRobot:
         self._allocator_factory = allocator_factory
         self.settings = settings or OnlineSettings()
         self._world_factory = world_factory
+        self._compute = compute
         self._tasks: dict[str, Task] = {}
         self._done: dict[str, int] = {}
         self._cancelled: set[str] = set()
@@ -174,6 +188,9 @@ class OnlineRobot:
         self._snapshot: Knowledge | None = None
         self._merged: dict[int, int] = {}  # sender -> knowledge version merged
         self._heard: dict[int, float] = {}
+        #: (start, end) of its latest computation that took time (a driver's Compute): it
+        #: read no state meanwhile, so that time does not count as its peers' silence
+        self._deaf: tuple[float, float] | None = None
         self._lost: set[int] = set()
         self.spec: EpochSpec | None = None
         self.phase = "idle"  # idle | gather | alloc | outside
@@ -296,15 +313,12 @@ class OnlineRobot:
                        reason="quorum", vouchers=self._ledger.vouchers(self._key()),
                        needed=self._ledger.quorum)
         alloc = None
+        self._last_tick = now
         if self.phase == "alloc" and self._allocator is not None:
-            started = time.process_time()
-            self._allocator.local_step()
-            alloc = self._allocator.outgoing_state()
-            self._cpu += time.process_time() - started
+            alloc, now = self._work(partial(_step, self._allocator), now)
             self._iterations += 1
             self._sent_done = alloc.done
             self._ticked = True
-        self._last_tick = now
         return self._state(now, alloc)
 
     def announce(self, now: float) -> RobotState:
@@ -435,7 +449,8 @@ class OnlineRobot:
                                                   or self._ledger.may_propose(alive))):
             return self._next_round(now)
         due = self._last_sent + self.settings.heartbeat
-        expiries = [t + self.settings.dropout for r, t in self._heard.items()
+        expiries = [t + self.settings.dropout + self._deaf_since(t)
+                    for r, t in self._heard.items()
                     if r not in self._lost]
         return self._next_round(max(now, min([due, *expiries])))
 
@@ -550,12 +565,20 @@ class OnlineRobot:
         alive = {self.robot_id}
         for robot, heard in self._heard.items():
             # a hair of slack: the wake-up at heard + dropout must find the robot lost
-            if now - heard < self.settings.dropout - 1e-9:
+            if now - heard - self._deaf_since(heard) < self.settings.dropout - 1e-9:
                 alive.add(robot)
             elif announce and robot not in self._lost:
                 self._lost.add(robot)
                 self._emit("robot_lost", now, robot=robot, by=self.robot_id)
         return alive
+
+    def _deaf_since(self, heard: float) -> float:
+        """Time this robot spent computing since ``heard``, reading nothing (a peer's
+        states waited unread): not the peer's silence. 0 in process."""
+        if self._deaf is None:
+            return 0.0
+        start, end = self._deaf
+        return max(0.0, end - max(heard, start))
 
     def _open(self) -> set[str]:
         return set(self._tasks) - set(self._done) - self._cancelled
@@ -656,25 +679,26 @@ class OnlineRobot:
         if not self._epoch_ids:
             self._take_effect([], now)
             return
-        started = time.process_time()
-        world = self._world_factory(self.spec.key, reports,
-                                    [self._tasks[t] for t in self._epoch_ids],
-                                    self.settings.objective)
+        spec, ids = self.spec, self._epoch_ids
+
+        def build() -> tuple[World, Allocator, dict[int, str]]:
+            world = self._world_factory(spec.key, reports, [self._tasks[t] for t in ids],
+                                        self.settings.objective)
+            allocator = epoch_allocator(self.algorithm, world, spec.roster.index(
+                self.robot_id), self.options, self._allocator_factory, incumbent(reports, ids))
+            return world, allocator, {} if world.homogeneous else left_out(world)
+
+        (world, self._allocator, excluded), now = self._work(build, now)
         self._allocator_world = world
-        index = self.spec.roster.index(self.robot_id)
-        self._allocator = epoch_allocator(self.algorithm, world, index, self.options,
-                                          self._allocator_factory,
-                                          incumbent(reports, self._epoch_ids))
         if not world.homogeneous:
-            self._left_out(world, now)
-        self._cpu += time.process_time() - started
+            self._left_out(excluded, now)
         self.phase = "alloc"
 
-    def _left_out(self, world: World, now: float) -> None:
-        """Note the epoch's tasks no roster member can do; the roster's first member
-        reports each (again only when its reason changes)."""
-        self._unassignable = {self._epoch_ids[j]: reason
-                              for j, reason in left_out(world).items()}
+    def _left_out(self, excluded: dict[int, str], now: float) -> None:
+        """Note the epoch's tasks no roster member can do (``excluded``: ``left_out`` of its
+        world); the roster's first member reports each (again only when its reason
+        changes)."""
+        self._unassignable = {self._epoch_ids[j]: reason for j, reason in excluded.items()}
         assert self.spec is not None
         if self.robot_id != self.spec.roster[0]:
             return
@@ -689,20 +713,28 @@ class OnlineRobot:
         assert self.spec is not None and self._allocator is not None
         heard = self._early + [s.alloc for s in ours if s.alloc is not None]
         self._early = []
-        started = time.process_time()
-        self._allocator.incoming_states(heard)
-        self._cpu += time.process_time() - started
+        _, now = self._work(partial(self._allocator.incoming_states, heard), now)
         finished = {s.sender for s in ours if s.effective == self.spec.key}
         finished |= {s.sender for s in ours if s.alloc is not None and s.alloc.done}
         if self._sent_done and set(self.spec.roster) - {self.robot_id} <= finished:
             route = self._allocator.route()
             if self.settings.refine and len(route) > 1:
                 assert self._allocator_world is not None  # set while an epoch runs
-                started = time.process_time()
-                route = refine_route(self._allocator_world, self.spec.roster.index(
-                    self.robot_id), route)
-                self._cpu += time.process_time() - started
+                route, now = self._work(partial(refine_route, self._allocator_world,
+                                                self.spec.roster.index(self.robot_id),
+                                                route), now)
             self._take_effect([self._epoch_ids[k] for k in route], now)
+
+    def _work(self, work: Callable[[], Any], now: float) -> tuple[Any, float]:
+        """``work()`` through the driver's :data:`Compute`, its CPU counted in the epoch's."""
+        started = time.process_time()
+        try:
+            value, after = self._compute(work, now)
+        finally:
+            self._cpu += time.process_time() - started
+        if after > now:
+            self._deaf = (now, after)
+        return value, after
 
     def _take_effect(self, allocated: list[str], now: float) -> None:
         assert self.spec is not None
@@ -762,6 +794,12 @@ class OnlineRobot:
             self._ledger.leave()
         if self._route and self._route[0] != head:
             self._emit("started", now, task=self._route[0], robot=self.robot_id)
+
+
+def _step(allocator: Allocator) -> AgentState:
+    """One allocator round: its local step, then the state it sends."""
+    allocator.local_step()
+    return allocator.outgoing_state()
 
 
 def route_length(start: Point, positions: Sequence[Point]) -> float:

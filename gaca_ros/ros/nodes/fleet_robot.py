@@ -48,6 +48,7 @@ from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT, fleet_options, robot
 from gaca_ros.ros.protocol.gate import RoundGate
 from gaca_ros.ros.nodes.poses import pose_reader, pose_stamped, route_markers, route_path
 from gaca_ros.ros.nodes.diagnostics import publish_status
+from gaca_ros.ros.nodes.pulse import Pulse
 from gaca_ros.ros.nodes.maps import grid_of
 from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.ros.runtime import spin_until_shutdown, start_process
@@ -159,7 +160,13 @@ class FleetRobotNode(Node):
         self._marker_pub = self.create_publisher(MarkerArray, topics.ROBOT_MARKERS,
                                                  qos.latched())
         self.create_timer(min(p.round_time, p.heartbeat) / 2, self._on_timer)
+        #: keeps the robot heard while an epoch computes (``Compute`` of the online robot)
+        self.pulse = Pulse(self, p.heartbeat, lambda: self._published_at, self._beat)
         publish_status(self, self.status)
+
+    def destroy_node(self) -> None:
+        self.pulse.close()
+        super().destroy_node()
 
     def status(self) -> NodeStatus:
         """This robot's public status (also on ``/diagnostics``): ``unlocalised`` until its
@@ -178,7 +185,14 @@ class FleetRobotNode(Node):
     # ------------------------------------------------------------------ inputs
 
     def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+        """ROS time, never before the pulse's (a heartbeat sent while computing is not
+        followed by an older state while this node's clock catches up)."""
+        return max(self.get_clock().now().nanoseconds * 1e-9, self.pulse.now())
+
+    def _beat(self, now: float) -> None:
+        """A heartbeat while an epoch computes (the pulse thread; see :mod:`.pulse`)."""
+        assert self.robot is not None
+        self._publish(self.robot.announce(now))
 
     def _on_map(self, msg: GridMsg) -> None:
         """A map on /map: the next epoch is costed on it (a bad one is dropped)."""
@@ -210,7 +224,7 @@ class FleetRobotNode(Node):
             self.robot = OnlineRobot(self.robot_id, point, algorithm=self.params.algorithm,
                                      options=fleet_options(self.params.exchange),
                                      settings=self.settings, world_factory=self._epoch_world,
-                                     profile=self.profile)
+                                     profile=self.profile, compute=self.pulse)
             self.get_logger().info(f"robot {self.robot_id}: first pose ({point[0]:.2f}, "
                                    f"{point[1]:.2f}); joining the fleet")
             for kind, item in self._pending:
@@ -340,19 +354,21 @@ class FleetRobotNode(Node):
                 if now - self._published_at >= self.settings.heartbeat:
                     self._publish(robot.announce(now))  # waiting, but alive: say so
                 return
-            self._receive(self.gate.take(robot), now)
+            now = self._receive(self.gate.take(robot), now)
             self._tick(now)
         else:
             states = self.gate.take(robot)
             if states:
-                self._receive(states, now)
+                now = self._receive(states, now)
             adopted = robot.phase == "gather" and robot.spec is not None \
                 and robot.spec.key != self._sent_in
             if robot.phase == "alloc" or adopted or now >= self._due:
                 self._tick(now)
         self._after(now)
 
-    def _receive(self, states: Sequence[RobotState], now: float) -> None:
+    def _receive(self, states: Sequence[RobotState], now: float) -> float:
+        """Hand ``states`` to the robot; the time after (an epoch's computation may have
+        taken a while, heartbeats went out meanwhile: what is sent next is newer)."""
         assert self.robot is not None
         try:
             self.robot.receive(states, now)
@@ -360,13 +376,14 @@ class FleetRobotNode(Node):
             self.dropped["refused"] += 1
             self.get_logger().error(f"robot {self.robot_id}: states refused: {exc!r}",
                                     throttle_duration_sec=LOG_THROTTLE)
+        return self._now()
 
     def _tick(self, now: float) -> None:
         assert self.robot is not None
         state = self.robot.tick(now)
         self._sent_in = self.robot.spec.key if self.robot.spec is not None else None
         if self._publish(state):
-            self.gate.sent(state, now)
+            self.gate.sent(state, state.time)  # computing may have taken a while
 
     def _publish(self, state: RobotState) -> bool:
         try:
