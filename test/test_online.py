@@ -312,3 +312,31 @@ def test_cli_refuses_a_bad_scenario_with_the_field_named(tmp_path, capsys):
     assert main(["online", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "'events[0].kill' names robot 4" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_time_a_robot_spends_computing_is_not_its_peers_silence():
+    """A driver whose Compute takes time (a fleet robot's heterogeneous epoch, seconds of
+    ROS time): the state sent after it carries the later time, and the peer, whose states
+    waited unread meanwhile, is not lost for it."""
+    taken = {"seconds": 0.0}
+
+    def compute(work, now):
+        return work(), now + taken["seconds"]
+
+    rules = OnlineSettings(dropout=2.0, heartbeat=0.5)
+    a = OnlineRobot(0, (0.0, 0.0), settings=rules, compute=compute)
+    b = OnlineRobot(1, (5.0, 0.0), settings=rules)
+    for robot in (a, b):
+        robot.task_released(Task("t", (1.0, 0.0)), 0.0)
+    now = 0.0
+    while a.phase != "alloc" and now < 5.0:
+        now += 0.05
+        states = [a.tick(now), b.tick(now)]
+        a.receive(states, now)
+        b.receive(states, now)
+    assert a.phase == "alloc"
+    taken["seconds"] = 5.0
+    state = a.tick(now + 0.05)
+    assert state.time == pytest.approx(now + 5.05)
+    assert a.peers(state.time + 0.1) == (0, 1)
+    assert a.peers(now + 2.1 + 5.0) == (0,)  # silent past the dropout besides that time
