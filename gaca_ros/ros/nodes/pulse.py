@@ -73,7 +73,10 @@ class Pulse:
         (the clock node spins only then: /clock comes 100 times a wall second)."""
         while self._busy.wait() and not self._stop.is_set():
             if self._executor is not None:
-                self._executor.spin_once(timeout_sec=PERIOD)
+                try:
+                    self._executor.spin_once(timeout_sec=PERIOD)
+                except Exception:  # noqa: BLE001 - the context was shut down under it
+                    return
             else:
                 self._stop.wait(PERIOD)
             with self._lock:
