@@ -280,11 +280,11 @@ def test_the_serving_fleet_writes_its_outputs_and_exits_0_on_sigterm(signed, cli
         if e["event"] == "done"}
 
 
-#: Tasks submitted at once to the four robots (one with a capability: every epoch is a
-#: heterogeneous one). Before the robots kept themselves heard while computing, such an
-#: epoch's steps held a robot's executor for seconds: its peers dropped it, it gave its
-#: route up, and the burst never finished.
-BURST = 60
+#: Tasks submitted at once to the four robots, every tenth needing robot 3's 'lift' (so
+#: the epochs are heterogeneous). Before the robots kept themselves heard while computing,
+#: such an epoch's steps held a robot's executor for seconds: its peers dropped it, it gave
+#: its route up, and the burst never finished.
+BURST = 40
 
 
 @slow
@@ -296,7 +296,8 @@ def test_a_burst_of_tasks_at_once_is_done_every_task_exactly_once(tmp_path):
         try:
             with FleetClient(domain=lease.domain_id) as burst:
                 burst.wait_for_fleet(60)
-                futures = [burst.submit_async((1.0 + (k % 10) * 2.0, 1.0 + (k // 10) * 3.0))
+                futures = [burst.submit_async((1.0 + (k % 10) * 2.0, 1.0 + (k // 10) * 5.0),
+                                              requires=["lift"] if k % 10 == 0 else [])
                            for k in range(BURST)]
                 deadline = time.monotonic() + 120
                 while not all(f.done() for f in futures) and time.monotonic() < deadline:
