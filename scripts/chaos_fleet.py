@@ -178,7 +178,8 @@ def run_shift(args: argparse.Namespace, delivery: str, out: Path) -> dict[str, A
                   counts={kind: getattr(args, option) for kind, (option, _) in KINDS.items()})
     chaos = Chaos(faults, rng)
     config = FleetModeConfig(time_scale=args.shift / wall, timeout=wall * 3,
-                             deadline=args.shift, settings=OnlineSettings(delivery=delivery))
+                             deadline=args.shift, settings=OnlineSettings(delivery=delivery),
+                             udp=True)
     try:
         fleet = run_fleet(path, out / delivery, config, monitor=chaos, progress=sys.stderr)
     finally:

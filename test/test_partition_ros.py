@@ -140,7 +140,7 @@ def test_at_most_once_no_task_is_done_twice_across_cuts_and_waiting_tasks_say_so
     path.write_text(json.dumps(scenario.to_dict()), encoding="utf-8")
     monitor = Partitions()
     config = FleetModeConfig(time_scale=4.0, timeout=300, run_dir=tmp_path / "run",
-                             settings=OnlineSettings(delivery="at_most_once"))
+                             settings=OnlineSettings(delivery="at_most_once"), udp=True)
     try:
         fleet = run_fleet(path, tmp_path / "out", config, monitor=monitor)
     finally:

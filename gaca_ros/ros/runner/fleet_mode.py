@@ -101,6 +101,9 @@ class FleetModeConfig:
     ``insecure`` (nothing sealed or checked).
     ``serve``: keep running after the scenario, taking tasks from outside, until SIGINT or
     SIGTERM; ``domain``: the ROS domain id to run on (None: a leased one).
+    ``udp``: in a namespace of its own, carry DDS data over UDP on the loopback, where
+    :mod:`~gaca_ros.ros.runner.cuts` can cut it (partition experiments, see
+    :func:`fleet_env`); off by default, the transport every other fleet run is tested on.
     """
 
     algorithm: str = "gaca"
@@ -121,6 +124,7 @@ class FleetModeConfig:
     insecure: bool = False
     serve: bool = False
     domain: int | None = None
+    udp: bool = False
 
     @property
     def rules(self) -> OnlineSettings:
@@ -297,7 +301,7 @@ def run_fleet(scenario_path: str | Path, out: str | Path,
         (directory / "fleet.json").write_text(json.dumps(
             {"domain_id": session.domain_id, "isolation": mode}), encoding="utf-8")
         supervisor = session.start(specs, fleet_env(
-            session.domain_id, private=mode in ("netns", "inherited")))
+            session.domain_id, private=config.udp and mode in ("netns", "inherited")))
         ready = ReadyWatch(directory / READY_FILE, session.domain_id, on_ready)
 
         def watch(live: Sequence[FleetProcess]) -> None:
