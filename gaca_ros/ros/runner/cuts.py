@@ -4,9 +4,8 @@ Every process of a fleet shares the namespace's one loopback, so a cut is drawn 
 of processes: a datagram from one of the sender's UDP ports to one of the receiver's is
 dropped, in both directions for a two-way cut, in one for a one-way cut; everything else
 (the simulated fleet, the observer, the feeder, DDS's multicast announcements, which keep
-participants matched as a short outage does) passes. The fleet's DDS must then run on UDP
-(``FleetModeConfig(udp=True)``, ``fleet_mode.fleet_env``): shared memory would carry the
-data past the loopback.
+participants matched as a short outage does) passes. The fleet's DDS must run on UDP
+(``FleetModeConfig(udp=True)``): shared memory would carry the data past the loopback.
 
 The kernel here has no ``netem`` or ``prio`` qdisc and no filter actions, so the drop is an
 ``htb`` class whose queue (a ``pfifo`` of limit 0) holds nothing; ``u32`` filters classify
