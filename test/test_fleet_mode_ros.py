@@ -20,6 +20,8 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from fleet_nodes import signed_fleet_robot  # noqa: E402
+
 from gaca_ros.core.online.scenario import load_scenario  # noqa: E402
 from gaca_ros.core.online.sim import run_online  # noqa: E402
 from gaca_ros.ros.runner.fleet_report import observed_run, write_fleet_outputs  # noqa: E402
@@ -91,17 +93,11 @@ def test_a_signed_fleet_robot_takes_only_sealed_states_and_signed_tasks(ros_cont
     from gaca_ros.core.online.scenario import Task
     from gaca_ros.wire import fleet as wire
     from gaca_ros.ros.nodes.fleet_robot import FleetRobotNode, goal_task_id
-    from gaca_ros.wire.trust import Keystore, Trust, create_keystore
+    from gaca_ros.wire.trust import Trust
 
-    keys = Keystore.load(create_keystore(tmp_path / "keys", robots=3))
-    node = FleetRobotNode(0, context=ros_context, parameter_overrides=[
-        Parameter("keystore", value=str(keys.directory)), Parameter("fleet_size", value=3)])
-    sent: list[str] = []
-    node._state_pub.publish = lambda msg: sent.append(msg.data)
-    try:
-        pose = PoseStamped()
-        pose.header.frame_id = "map"
-        node._on_pose(pose)
+    pose = PoseStamped()
+    pose.header.frame_id = "map"
+    with signed_fleet_robot(ros_context, tmp_path, robots=3) as (keys, node, sent):
         task = wire.encode_tasks([Task("t0", (2.0, 2.0), 0.0)])
         feeder, robot_1 = Trust(keys, "task_source/0"), Trust(keys, "robot/1")
         state = wire.encode_state(OnlineRobot(2, (1.0, 1.0)).tick(0.0))
@@ -122,8 +118,6 @@ def test_a_signed_fleet_robot_takes_only_sealed_states_and_signed_tasks(ros_cont
         node._echoes.clear()  # an echo older than the echo memory: still no drop
         node._on_state(String(data=sent[-1]))
         assert node.dropped == {"unauthenticated": 6}
-    finally:
-        node.destroy_node()
     insecure = FleetRobotNode(1, context=ros_context,  # no keystore: goal poses are tasks
                               parameter_overrides=[Parameter("fleet_size", value=3)])
     try:

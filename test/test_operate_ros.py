@@ -26,6 +26,8 @@ import pytest
 
 pytest.importorskip("rclpy")
 
+from fleet_nodes import signed_fleet_robot  # noqa: E402
+
 from gaca_ros.ros.runner.domain import DomainLease  # noqa: E402
 from gaca_ros.wire.trust import create_keystore  # noqa: E402
 
@@ -354,23 +356,12 @@ def test_bad_input_is_refused_with_the_field_named(args, field):
 def test_a_fleet_robot_takes_a_signed_control_for_itself_only(ros_context, tmp_path):
     """The node only wires the rule: a signed word for this robot changes its mode and
     goes out at once in a state; one for another robot, or unsigned, changes nothing."""
-    from geometry_msgs.msg import PoseStamped
-    from rclpy.parameter import Parameter
     from std_msgs.msg import String
 
-    from gaca_ros.ros.nodes.fleet_robot import FleetRobotNode
     from gaca_ros.wire import fleet as wire
-    from gaca_ros.wire.trust import Keystore, Trust
+    from gaca_ros.wire.trust import Trust
 
-    keys = Keystore.load(create_keystore(tmp_path / "keys", robots=2))
-    node = FleetRobotNode(0, context=ros_context, parameter_overrides=[
-        Parameter("keystore", value=str(keys.directory)), Parameter("fleet_size", value=2)])
-    sent: list[str] = []
-    node._state_pub.publish = lambda msg: sent.append(msg.data)
-    try:
-        pose = PoseStamped()
-        pose.header.frame_id = "map"
-        node._on_pose(pose)
+    with signed_fleet_robot(ros_context, tmp_path, robots=2) as (keys, node, sent):
         source = Trust(keys, "task_source/0")
         drain = wire.encode_control(wire.RobotControl(0, "drain", "finish"))
         node._on_control(String(data=drain))  # unsigned
@@ -381,8 +372,6 @@ def test_a_fleet_robot_takes_a_signed_control_for_itself_only(ros_context, tmp_p
         node._on_control(String(data=source.seal(drain)))
         assert node.robot.mode == "draining" and len(sent) == before + 1
         assert wire.decode_state(Trust(keys, "robot/1").open(sent[-1])[1]).mode == "draining"
-    finally:
-        node.destroy_node()
 
 
 def test_a_keystore_that_cannot_be_read_is_bad_input(tmp_path):
