@@ -340,6 +340,35 @@ def test_every_node_publishes_its_public_status_on_diagnostics(executor, spin_un
     assert nodes[0].status().world is None and nodes[2].status().world == "quiet"
 
 
+def test_an_observer_that_matches_late_still_logs_what_the_robots_kept(executor, spin_until,
+                                                                      ros_context, tmp_path):
+    """CI under load: the observer matched a robot after it had reported a task
+    unassignable and done another, and never logged either (it read the kept topics as
+    volatile). It reads each topic as its publishers keep it, and places events heard
+    before the sim's start once the start is known."""
+    from gaca_ros.ros.nodes.fleet_observer import ObserverNode
+    from gaca_ros.ros.nodes.fleet_sim import start_message
+    from gaca_ros.wire.fleet import TaskStatus, encode_event, encode_status
+
+    scenario = tmp_path / "scenario.json"
+    scenario.write_text(json.dumps({"name": "late", "robots": [{"id": 0, "start": [0, 0]}],
+                                    "tasks": [{"id": "a", "position": [1, 1]}]}))
+    robot = Listener(executor, ros_context, [])
+    robot.publisher(topics.FLEET_EVENTS, qos.fleet_events()).publish(String(data=encode_event(
+        0, {"time": 7.0, "event": "unassignable", "task": "a", "reason": "no robot has 'x'"})))
+    robot.publisher(topics.TASK_STATUS, qos.task_status()).publish(String(data=encode_status(
+        TaskStatus("a", "waiting", None, 1, 7.0, 0, reason="quorum"))))
+    start = robot.publisher(topics.SIM_START, qos.latched())
+    observer, = add(executor, ObserverNode(context=ros_context, parameter_overrides=overrides(
+        scenario_file=str(scenario), events_path=str(tmp_path / "events.json"))))
+    spin_until(lambda: observer.waiting and observer._early, "the kept event and status")
+    start.publish(String(data=start_message(2.0)))
+    spin_until(lambda: observer.log.events, "the event placed after the start")
+    assert observer.waiting == {("a", "quorum")}
+    assert observer.log.events == [{"time": 5.0, "event": "unassignable", "task": "a",
+                                    "reason": "no robot has 'x'"}]
+
+
 def test_robot_ids_run_several_robots_in_one_process(executor, ros_context):
     nodes = make_robots(context=ros_context, parameter_overrides=overrides(robot_ids=[2, 5]))
     add(executor, *nodes)

@@ -28,6 +28,7 @@ import rclpy
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
@@ -51,21 +52,27 @@ from gaca_ros.wire.trust import Trust, TrustError
 DEADLINE_EXIT = 3
 
 
-def fleet_topics(robots: list[int], *, with_map: bool = False) -> dict[str, type]:
+def fleet_topics(robots: list[int], *,
+                 with_map: bool = False) -> dict[str, tuple[type, QoSProfile]]:
     """Every topic of a fleet run with these robots (and ``/map`` when the scenario has a
-    map), and its type (what a bag records)."""
-    out: dict[str, type] = {
-        topics.CLOCK: Clock, topics.FLEET_TASKS: String, topics.FLEET_CANCEL: String,
-        topics.GOAL_POSE: PoseStamped, topics.FLEET_STATE: String,
-        topics.TASK_STATUS: String, topics.FLEET_EVENTS: String,
-        topics.SIM_CONTROL: String, topics.SIM_START: String}
+    map): its type (what a bag records) and the profile to read it with, the durability
+    of its publishers, so what they keep for late readers (statuses, events, latched
+    routes) reaches an observer that matched them late, as it reaches a dashboard."""
+    volatile = qos.tasks()
+    out: dict[str, tuple[type, QoSProfile]] = {
+        topics.CLOCK: (Clock, volatile), topics.FLEET_TASKS: (String, volatile),
+        topics.FLEET_CANCEL: (String, volatile), topics.GOAL_POSE: (PoseStamped, volatile),
+        topics.FLEET_STATE: (String, volatile), topics.SIM_CONTROL: (String, volatile),
+        topics.TASK_STATUS: (String, qos.task_status()),
+        topics.FLEET_EVENTS: (String, qos.fleet_events()),
+        topics.SIM_START: (String, qos.latched())}
     for robot in robots:
-        out[topics.robot_topic(robot, topics.ROBOT_POSE)] = PoseStamped
-        out[topics.robot_topic(robot, topics.ROBOT_ROUTE)] = Path
-        out[topics.robot_topic(robot, topics.ROBOT_NEXT_GOAL)] = PoseStamped
-        out[topics.robot_topic(robot, topics.ROBOT_MARKERS)] = MarkerArray
+        out[topics.robot_topic(robot, topics.ROBOT_POSE)] = (PoseStamped, volatile)
+        for name, msg_type in ((topics.ROBOT_ROUTE, Path), (topics.ROBOT_NEXT_GOAL, PoseStamped),
+                               (topics.ROBOT_MARKERS, MarkerArray)):
+            out[topics.robot_topic(robot, name)] = (msg_type, qos.latched())
     if with_map:
-        out[topics.MAP] = OccupancyGrid
+        out[topics.MAP] = (OccupancyGrid, qos.latched())
     return out
 
 
@@ -145,6 +152,8 @@ class ObserverNode(Node):
         #: (task, reason) of every ``waiting`` status: what a partition held back
         self.waiting: set[tuple[str, str]] = set()
         self.exit_code: int | None = None
+        #: robot events heard before the sim's start (times not yet scenario times)
+        self._early: list[tuple[int, dict[str, Any]]] = []
         self._settled_at: float | None = None
         self._last = 0.0  # scenario time of the last timer call
         self._last_due = max([0.0, *(t.release for t in self.scenario.tasks),
@@ -163,13 +172,12 @@ class ObserverNode(Node):
         for robot in self.robots:
             handlers[topics.robot_topic(robot, topics.ROBOT_POSE)] = partial(self._on_pose,
                                                                              robot)
-        for name, msg_type in fleet_topics(self.robots,
-                                           with_map=self.scenario.map is not None).items():
+        for name, (msg_type, profile) in fleet_topics(
+                self.robots, with_map=self.scenario.map is not None).items():
             if self.bag is not None:
                 self.bag.add_topic(name, msg_type)
             if self.bag is None and name not in handlers:
                 continue
-            profile = qos.latched() if name in (topics.SIM_START, topics.MAP) else qos.tasks()
             self.create_subscription(msg_type, name, partial(
                 self._on_raw, name, msg_type, handlers.get(name)), profile, raw=True)
         self.create_timer(0.1, self._on_timer)
@@ -203,6 +211,9 @@ class ObserverNode(Node):
         if start is not None and self.start is None:
             self.start = start
             self.unheard = parse_unheard(msg.data)
+            for by, record in self._early:
+                self.log.robot(by, {**record, "time": record["time"] - start})
+            self._early.clear()
             if self.params.ready_path:
                 FsPath(self.params.ready_path).write_text(json.dumps(
                     {"start": start, "unheard": self.unheard}), encoding="utf-8")
@@ -252,8 +263,10 @@ class ObserverNode(Node):
             by, record = wire.decode_event(msg.data)
         except CodecError:
             return
-        if self.start is not None:
-            record["time"] = record["time"] - self.start
+        if self.start is None:  # kept events can be delivered before the start is
+            self._early.append((by, record))
+            return
+        record["time"] = record["time"] - self.start
         self.log.robot(by, record)
 
     def _on_state(self, msg: String) -> None:
