@@ -384,6 +384,17 @@ def test_timeouts_scale_with_the_time_scale():
         FleetModeConfig(time_scale=0.0)
 
 
+@pytest.mark.parametrize("isolation", ["localhost", "none"])
+def test_a_udp_run_is_refused_without_a_namespace_of_its_own(isolation):
+    """Cuts and losses act on the namespace's loopback: a partition run elsewhere would
+    cut nothing and report a partition that never was."""
+    from gaca_ros.ros.runner.fleet_mode import FleetModeConfig
+
+    with pytest.raises(ValueError, match="udp"):
+        FleetModeConfig(udp=True, isolation=isolation)
+    assert FleetModeConfig(udp=True, isolation="netns").udp
+
+
 # ---------------------------------------------------------------------------- bags
 
 def test_message_definitions_include_every_dependency():

@@ -192,8 +192,12 @@ STATIC = {"name": "static", "speed": 1.0,
               [[1, 2], [11, 3], [5, 5], [2, 8], [9, 9], [3, 11], [7, 1], [10, 6],
                [4, 4], [8, 12]])]}
 
+#: Robot 3 starts far from every task, so it holds none when it is killed: a robot killed
+#: at a task leaves it in doubt, never done again at most once (docs/delivery.md), and
+#: whether robot 1 was still at one at t=5 depended on the machine's load (CI, twice).
 DYNAMIC = {"name": "dynamic", "speed": 1.0,
-           "robots": [{"id": i, "start": s} for i, s in enumerate([[0, 0], [10, 0], [5, 9]])],
+           "robots": [{"id": i, "start": s}
+                      for i, s in enumerate([[0, 0], [10, 0], [5, 9], [80, 80]])],
            "tasks": [{"id": "a", "position": [2, 1], "release": 0.0},
                      {"id": "b", "position": [9, 2], "release": 0.0},
                      {"id": "far", "position": [14, 14], "release": 0.0},
@@ -203,13 +207,14 @@ DYNAMIC = {"name": "dynamic", "speed": 1.0,
                      # after the killed robot's dropout, even with patient margins: the
                      # run lasts until the fleet has dropped it
                      {"id": "f", "position": [6, 3], "release": 45.0}],
-           "events": [{"time": 5.0, "kill": 1},
+           "events": [{"time": 5.0, "kill": 3},
                       {"time": 8.0, "join": {"id": 5, "start": [9, 5]}}]}
 
 #: Publishes one task (task.v1, signed as a task source with the run's keystore, as any
 #: client of a signed fleet must) and one RViz goal pose (which a signed fleet refuses)
-#: from a process of its own, once the scenario runs, each a few times (robots ignore a
-#: known id).
+#: from a process of its own, once the scenario runs and the observer reads both topics
+#: (a volatile publisher's first message reaches only readers already matched), each a
+#: few times (robots ignore a known id).
 INJECTOR = textwrap.dedent("""
     import json, os, sys, time
     import rclpy
@@ -225,8 +230,13 @@ INJECTOR = textwrap.dedent("""
     node.create_subscription(String, "/fleet/sim/start", lambda m: started.append(m),
                              rclpy.qos.QoSProfile(depth=1, durability=
                              rclpy.qos.DurabilityPolicy.TRANSIENT_LOCAL))
+    def heard_by_observer(publisher, topic):  # and by every subscriber discovered so far
+        readers = node.get_subscriptions_info_by_topic(topic)
+        return any(r.node_name == "fleet_observer" for r in readers) and \
+            publisher.get_subscription_count() >= len(readers)
     deadline = time.monotonic() + 60
-    while not started and time.monotonic() < deadline:
+    while not (started and heard_by_observer(tasks, "/fleet/tasks")
+               and heard_by_observer(goals, "/goal_pose")) and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.1)
     goal = PoseStamped()
     goal.header.frame_id = "map"
@@ -385,7 +395,7 @@ def test_kill_join_cancel_and_tasks_from_anyone(dynamic_run, tmp_path):
     kinds = [e["event"] for e in events]
     assert "cancelled" in kinds and "robot_lost" in kinds and "robot_joined" in kinds
     lost = [e for e in events if e["event"] == "robot_lost"]
-    assert {e["robot"] for e in lost} == {1}
+    assert {e["robot"] for e in lost} == {3}
     late = [e for e in events if e["event"] == "epoch" and 5 in e["robots"]]
     assert late, "the joining robot never took part in an epoch"
     run, summary = write_fleet_outputs(tmp_path, scenario, fleet.observed, algorithm="gaca",
@@ -413,7 +423,7 @@ def test_bag_reads_back_with_every_fleet_topic(dynamic_run):
     # the feeder sends what is due again when a subscriber matches: distinct texts count
     control = {m.data for _, _, _, m in read_messages(bag, ["/fleet/sim/control"])}
     assert [json.loads(text) for text in sorted(control)] == [
-        {"join": {"id": 5, "start": [9.0, 5.0]}}, {"kill": 1}]
+        {"join": {"id": 5, "start": [9.0, 5.0]}}, {"kill": 3}]
     cancels = {m.data for _, _, _, m in read_messages(bag, ["/fleet/cancel"])}
     assert {body_of(text) for text in cancels} == {'{"kind":"cancel","v":1,"ids":["far"]}'}
     assert all(text.startswith("gaca/sig1 task_source/0 ") for text in cancels)  # signed

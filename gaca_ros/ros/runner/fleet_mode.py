@@ -142,6 +142,9 @@ class FleetModeConfig:
             raise ValueError("keystore and insecure exclude each other")
         if self.domain is not None and not 0 <= self.domain <= 232:
             raise ValueError(f"domain must be a ROS domain id 0..232, got {self.domain!r}")
+        if self.udp and self.isolation in ("localhost", "none"):
+            raise ValueError(f"udp needs a network namespace of the fleet's own (isolation "
+                             f"auto or netns), got isolation {self.isolation!r}")
 
 
 @dataclass
@@ -297,11 +300,14 @@ def run_fleet(scenario_path: str | Path, out: str | Path,
     with fleet_session(directory, isolation_mode=config.isolation, keep=keep,
                        progress=progress, domain=config.domain) as session:
         mode = session.isolation.mode
+        if config.udp and mode not in ("netns", "inherited"):
+            # cuts and losses act on that loopback; without it a partition run cuts nothing
+            raise FleetError(f"udp needs a network namespace of the fleet's own; isolation "
+                             f"fell back to {mode!r} (run as root, or where unshare -n works)")
         # for tools that join the fleet from outside (a test, an operator's script)
         (directory / "fleet.json").write_text(json.dumps(
             {"domain_id": session.domain_id, "isolation": mode}), encoding="utf-8")
-        supervisor = session.start(specs, fleet_env(
-            session.domain_id, private=config.udp and mode in ("netns", "inherited")))
+        supervisor = session.start(specs, fleet_env(session.domain_id, private=config.udp))
         ready = ReadyWatch(directory / READY_FILE, session.domain_id, on_ready)
 
         def watch(live: Sequence[FleetProcess]) -> None:
