@@ -5,6 +5,10 @@ any test module is imported, the whole session moves into a private network name
 only loopback (or, without the privilege, pins ROS discovery to loopback); every process a
 test starts inherits that. Tests that talk DDS lease their own ``ROS_DOMAIN_ID`` so
 concurrent sessions on one machine never hear each other.
+
+Property tests (hypothesis) draw the same examples on every run, so a verdict repeats (a
+random draw failed a fresh clone's run once, on a counterexample to a test written two
+sessions before); ``HYPOTHESIS_PROFILE=explore`` draws new ones on every run, to hunt for defects.
 """
 
 from __future__ import annotations
@@ -16,11 +20,16 @@ import time
 from typing import Callable, Iterator
 
 import pytest
+from hypothesis import settings
 
 from gaca_ros.ros.runner.domain import DomainLease
 from gaca_ros.ros.runner.netns import isolate_current_thread
 
 _ISOLATION: str | None = None
+
+settings.register_profile("repeatable", derandomize=True, database=None)
+settings.register_profile("explore", derandomize=False)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
 
 
 def pytest_configure(config: pytest.Config) -> None:

@@ -89,6 +89,17 @@ def test_a_move_that_only_gains_once_both_routes_are_reordered_is_found(monkeypa
     assert improve(world, stuck) == stuck
 
 
+def _progress(world, routes) -> tuple:
+    """What an accepted exchange step lowers: the allocation's key; for makespan, whose key
+    is the latest finish alone, the routes' finishes from the latest down (a pair move lowers
+    the pair's later finish, or keeps it and lowers the other: ``objective_moves``)."""
+    key = allocation_key(world, routes)
+    if world.objective != "makespan":
+        return key
+    return key[0], sorted((route_score(world, a, r) for a, r in enumerate(routes)),
+                          reverse=True)
+
+
 @settings(max_examples=30, deadline=None)
 @given(hetero_worlds())
 def test_exchange_iterations_keep_every_rule_and_never_worsen(world):
@@ -101,5 +112,7 @@ def test_exchange_iterations_keep_every_rule_and_never_worsen(world):
         assert allocation_key(world, new) <= allocation_key(world, routes)
         if not accepted:
             break
-        assert allocation_key(world, new) < allocation_key(world, routes)
+        # a makespan move may shorten only routes that do not end last (hypothesis found
+        # two: the latest finish unchanged, once with the summed finishes even longer)
+        assert _progress(world, new) < _progress(world, routes)
         routes = new
