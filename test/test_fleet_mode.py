@@ -12,13 +12,14 @@ import yaml
 from gaca_ros.wire.codec import CodecError
 from gaca_ros.core.online.robot import EVENT_KINDS, OnlineRobot, OnlineSettings
 from gaca_ros.core.online.scenario import Task, scenario_from_dict
+from gaca_ros.core.online.sim import RobotFleet
 from gaca_ros.ros.protocol import params, topics
 from gaca_ros.wire import fleet as wire
 from gaca_ros.ros.protocol.fleet_params import FLEET_ROBOT, fleet_options
 from gaca_ros.ros.nodes.task_feeder import timeline
 from gaca_ros.ros.protocol.fleet_params import parse_cancels
 from gaca_ros.ros.protocol.gate import RoundGate
-from gaca_ros.ros.protocol.motion import Body
+from gaca_ros.ros.protocol.motion import Body, holds
 
 SCENARIO = {"name": "s", "speed": 1.0,
             "robots": [{"id": 0, "start": [0, 0]}, {"id": 1, "start": [10, 0]}],
@@ -233,6 +234,56 @@ def test_body_does_not_turn_back_for_a_route_sent_before_its_arrival():
     body.follow([(5.0, 0.0)])
     body.follow([(1.0, 0.0)])  # a new task where it was before: it does go back
     assert body.waypoints == [(1.0, 0.0)]
+
+
+def test_at_most_once_a_body_holds_where_its_robot_waits_for_a_quorum():
+    """Driven as fleet_sim drives them (a body follows the route its robot shows, poses at
+    every arrival, holds where ``holds`` says), robots that wait at each task for a quorum
+    get every task done, once. Before, a body drove on while its robot waited at a task,
+    passed the next ones and took the robot's next route for one sent before it passed
+    them: it drove to the route's end and stopped, and the robot waited for a pose at its
+    next task that never came (5 of these 6 tasks; over ROS 110 of a 200-task burst)."""
+    settings = OnlineSettings(delivery="at_most_once", fleet_size=3)
+    fleet = RobotFleet("gaca", settings)
+    starts = {0: (0.0, 0.0), 1: (40.0, 40.0), 2: (40.0, 0.0)}
+    tasks = [Task(f"t{j}", (1.0 + j, 1.0)) for j in range(6)]  # 1 m apart, by robot 0
+    clock = [0.0]
+    bodies = {r: Body(r, start, speed=60.0,  # 3 m a round: past a task before it is done
+                      stops=lambda p: holds([t for t in tasks if t.position == p], clock[0],
+                                            waits=True))
+              for r, start in starts.items()}
+    for robot, start in starts.items():
+        fleet.add_robot(robot, start, 0.0)
+    for task in tasks:
+        fleet.release(task, 0.0)
+    shown: dict[int, list] = {}
+    done: list[str] = []
+    period = settings.round_time
+    while clock[0] < 30.0 and len(done) < len(tasks):
+        fleet.round(clock[0])
+        for robot, body in bodies.items():
+            online = fleet.robots[robot]
+            if online.holding is not None:  # it shows its driver only the task it is at
+                assert online.driving() == [online.holding] == online.route()[:1]
+            plan = [online.task(t).position for t in online.driving()]
+            if plan != shown.get(robot):  # fleet_sim: a route shown again is ignored
+                shown[robot] = plan
+                body.follow(plan)
+        clock[0] += period
+        for robot, body in bodies.items():
+            for point in body.advance(period):
+                fleet.observe(robot, point, clock[0])
+            fleet.observe(robot, body.position, clock[0])
+        done += [e["task"] for e in fleet.drain_events() if e["event"] == "done"]
+    assert sorted(done) == [t.id for t in tasks]  # each once, none left
+
+
+def test_a_body_holds_where_work_takes_time_or_its_robot_waits_for_vouches():
+    plain, worked = Task("a", (1.0, 1.0)), Task("b", (1.0, 1.0), duration=2.0)
+    late = Task("c", (1.0, 1.0), window=(5.0, math.inf))
+    assert not holds([plain], 0.0) and not holds([], 0.0, waits=True)
+    assert holds([plain, worked], 0.0) and holds([late], 4.0) and not holds([late], 5.0)
+    assert holds([plain], 0.0, waits=True)
 
 
 # ------------------------------------------------------------------------ feeder

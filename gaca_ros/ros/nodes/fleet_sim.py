@@ -3,7 +3,8 @@
 Point robots drive, each at its own speed (the scenario's), along the routes their fleet
 robots publish (``/robot_<id>/gaca/route``; a leg that would cross an obstacle of the
 scenario's map, published on ``/map``, along its grid path) and hold at a task that takes time
-(learnt from ``/fleet/tasks``) until the robot's route moves on. Poses go out on
+(learnt from ``/fleet/tasks``), or at every task of a robot that waits for vouches (at most
+once), until the robot's route moves on. Poses go out on
 ``/robot_<id>/pose`` at ``pose_rate`` and at every arrival; ``/clock`` advances by
 ``time_scale`` simulated seconds per wall second (every other node runs on ``use_sim_time``).
 A robot whose state has not been heard for ``stall_timeout`` holds still. The scenario
@@ -42,7 +43,7 @@ from gaca_ros.ros.protocol import params, topics
 from gaca_ros.ros.nodes import qos
 from gaca_ros.ros.nodes.diagnostics import heard_peers, publish_status
 from gaca_ros.ros.protocol.fleet_params import FLEET_SIM, profile_parameters
-from gaca_ros.ros.protocol.motion import Body
+from gaca_ros.ros.protocol.motion import Body, holds
 from gaca_ros.ros.protocol.status import NodeStatus, deaf_robots
 from gaca_ros.ros.nodes.poses import pose_stamped
 from gaca_ros.ros.nodes.fleet_robot import STATE_FLEET
@@ -112,6 +113,7 @@ class FleetSimNode(Node):
         self.start: float | None = None
         self.bodies: dict[int, Body] = {}
         self.heard: dict[int, float] = {}
+        self._vouching: set[int] = set()  # robots whose states carry vouches: at most once
         self.received = 0  # robot states heard
         self._wall_heard: dict[int, float] = {}
         self._peers: dict[int, frozenset[int]] = {}  # robot -> whom it hears, by its status
@@ -189,8 +191,10 @@ class FleetSimNode(Node):
     # ------------------------------------------------------- bodies and work
 
     def _body(self, robot: int, start: Point) -> Body:
-        """Robot ``robot``'s body at ``start``: its own speed, holding where there is work."""
-        return Body(robot, start, self.scenario.profile(robot).speed, stops=self._works_at)
+        """Robot ``robot``'s body at ``start``: its own speed, holding where there is work
+        (at most once: at every task, see ``motion.holds``)."""
+        return Body(robot, start, self.scenario.profile(robot).speed,
+                    stops=partial(self._works_at, robot))
 
     def _on_tasks(self, msg: String) -> None:
         """Learn what the tasks announced take (unchecked: the robots check what they take)."""
@@ -203,9 +207,9 @@ class FleetSimNode(Node):
             if all(t.id != task.id for t in here):
                 here.append(task)
 
-    def _works_at(self, point: Point) -> bool:
-        """A body arriving at ``point`` holds: a task there takes time or has not opened."""
-        return any(t.duration > 0 or t.window[0] > self.now for t in self._tasks.get(point, ()))
+    def _works_at(self, robot: int, point: Point) -> bool:
+        """Whether ``robot``'s body arriving at ``point`` holds there (``motion.holds``)."""
+        return holds(self._tasks.get(point, ()), self.now, waits=robot in self._vouching)
 
     # -------------------------------------------------------------- callbacks
 
@@ -216,6 +220,8 @@ class FleetSimNode(Node):
             return  # the robots count and log bad states; the sim only needs who is alive
         self.received += 1
         self.heard[state.sender] = self.now
+        if state.vouch is not None:
+            self._vouching.add(state.sender)
         self._wall_heard.setdefault(state.sender, time.monotonic())
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:

@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
+from typing import Callable, Iterable, Sequence
+
+from gaca_ros.core.online.scenario import Task
 
 Point = tuple[float, float]
 #: Waypoints reached that a stale route may still start with (corners of one leg, at most).
@@ -69,3 +71,13 @@ class Body:
             if self.stops is not None and self.stops(goal):
                 self.holding = goal
         return arrived
+
+
+def holds(tasks: Iterable[Task], now: float, *, waits: bool = False) -> bool:
+    """Whether a body reaching the point of ``tasks`` (those there) holds until its robot's
+    route moves on: one of them takes time or has not opened, or (``waits``) its robot
+    waits at every task for a quorum to vouch for it (delivery at most once). Driving on
+    meanwhile, a body passes tasks its robot must come back to, and :meth:`Body.follow`
+    takes the robot's next route for one sent before those arrivals: over ROS the bodies
+    drove their routes to the end and stopped there, 110 tasks of a 200-task burst undone."""
+    return any(waits or t.duration > 0 or t.window[0] > now for t in tasks)
