@@ -383,11 +383,11 @@ class OnlineRobot:
         return self._tasks[route[0]].position if route else None
 
     def driving(self) -> list[str]:
-        """The route the robot drives now: its route; at most once, only the task it waits
-        at for a quorum (a driver that follows the whole route would drive past the rest
-        meanwhile, and the robot reaches a task only from a pose at it: over ROS the
-        simulated bodies drove every route to its end and stopped there, 110 of 200 tasks
-        never done); nothing while paused."""
+        """The route the robot drives now: its route; while it waits at its head for a
+        quorum (at most once), that task alone, so that a driver following the route holds
+        there rather than pass tasks the robot must come back to (it reaches a task only
+        from a pose at it; fleet_sim's bodies: ``ros.protocol.motion.holds``); nothing
+        while paused."""
         if self.mode == "paused":
             return []
         return self._route[:1] if self.holding is not None else list(self._route)
