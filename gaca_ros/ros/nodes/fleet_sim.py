@@ -174,8 +174,11 @@ class FleetSimNode(Node):
         for ids in robot_groups(self.scenario, self.params.robots_per_process):
             spec = robot_spec(ids, {**extra,
                                     **profile_parameters(self.scenario.profile(ids[0]))})
+            # SIGKILL if the sim dies first: nobody drives the robots then, and one inside
+            # an epoch's computation outlived its test by 30 minutes on SIGTERM
             self.processes[spec.label] = start_node(spec, run_dir=run_dir, env=os.environ,
-                                                    isolation_=Isolation("inherited"))
+                                                    isolation_=Isolation("inherited"),
+                                                    death_signal=signal.SIGKILL)
             for robot in ids:
                 self._process_of[robot] = spec.label
         (run_dir / "robots.json").write_text(json.dumps(

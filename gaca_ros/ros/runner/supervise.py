@@ -27,9 +27,9 @@ GRACE = (5.0, 3.0)
 _PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent(parent: int) -> None:
-    """``preexec_fn``: SIGTERM this child when its parent dies, however it dies."""
-    ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+def _die_with_parent(parent: int, death_signal: int) -> None:
+    """``preexec_fn``: signal this child when its parent dies, however it dies."""
+    ctypes.CDLL(None).prctl(_PR_SET_PDEATHSIG, death_signal)
     if os.getppid() != parent:  # the parent died before prctl took effect
         os._exit(1)
 
@@ -72,9 +72,12 @@ def write_params_file(spec: NodeSpec, path: Path) -> Path:
     return path
 
 
-def start_node(spec: NodeSpec, *, run_dir: Path, env: Mapping[str, str],
-               isolation_: Host) -> FleetProcess:
-    """Start one node process in its own process group; output goes to a log file."""
+def start_node(spec: NodeSpec, *, run_dir: Path, env: Mapping[str, str], isolation_: Host,
+               death_signal: int = signal.SIGTERM) -> FleetProcess:
+    """Start one node process in its own process group; output goes to a log file.
+
+    ``death_signal`` reaches it if this process dies first: SIGTERM lets a node shut down
+    as on Ctrl-C, but a node inside a long callback reads it only once that returns."""
     params_file = write_params_file(spec, run_dir / f"{spec.label}.params.yaml")
     argv = [sys.executable, "-m", spec.module, "--ros-args", "--params-file", str(params_file)]
     command, fds = isolation_.command(argv)
@@ -84,7 +87,7 @@ def start_node(spec: NodeSpec, *, run_dir: Path, env: Mapping[str, str],
     popen = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log,
                              stderr=subprocess.STDOUT, env=dict(env), pass_fds=fds,
                              start_new_session=True, cwd=run_dir,
-                             preexec_fn=lambda: _die_with_parent(parent))
+                             preexec_fn=lambda: _die_with_parent(parent, death_signal))
     return FleetProcess(spec, popen, log_path, log)
 
 
