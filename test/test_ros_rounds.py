@@ -25,13 +25,20 @@ TIMING = RoundTiming(round_timeout=3.0, dropout_timeout=6.0, resend_period=0.2)
 @dataclass
 class Bus:
     """Robots sharing one topic. ``drop``: chance each delivery of a copy is lost;
-    ``dead``: robots that never run; ``delay``: (sender, round) -> seconds held back."""
+    ``dead``: robots that never run; ``delay``: (sender, round) -> seconds held back;
+    ``flood``: (start, end) of a flood of forgeries, during which a delivery is lost
+    (drowned in the reader's history) with chance ``drown``, and robots are told so
+    (``tick(drowned=True)``, as a robot with a keystore that drops the forgeries) when
+    ``told``."""
 
     world: WorldMessage
     seed: int = 0
     drop: float = 0.0
     dead: frozenset[int] = frozenset()
     delay: dict[tuple[int, int], float] = field(default_factory=dict)
+    flood: tuple[float, float] = (0.0, 0.0)
+    drown: float = 0.0
+    told: bool = True
     now: float = 0.0
 
     def run(self, max_steps: int = 500_000) -> list[RoundSync | Outcome]:
@@ -55,15 +62,17 @@ class Bus:
             if all(r.finished for r in live):
                 return robots
             due = [k for k, (at, _) in enumerate(queue) if at <= self.now]
+            flooded = self.flood[0] <= self.now < self.flood[1]
+            drop = 1 - (1 - self.drop) * (1 - self.drown * flooded)
             if due and rng.random() < 0.9:
                 _, msg = queue.pop(rng.choice(due))
                 for robot in live:
-                    if rng.random() >= self.drop:
+                    if rng.random() >= drop:
                         post(robot.offer(msg, self.now))
             else:
                 self.now += 0.05
                 for robot in live:
-                    post(robot.tick(self.now))
+                    post(robot.tick(self.now, drowned=flooded and self.told))
         raise AssertionError("the bus did not finish")
 
 
@@ -159,6 +168,25 @@ def test_a_late_round_times_out_once_and_the_run_still_finishes():
     assert all(r.finished for r in robots)
     assert sum(r.counters.timeouts for r in robots) >= 1
     assert sum(r.counters.dropped["stale"] for r in robots) >= 1  # the late copy
+
+
+def test_a_flood_that_drowns_most_states_leaves_the_allocation_the_simulators():
+    """Issue 23: a flood of forged states drowns honest ones in the readers' history, 19
+    copies in 20 for 20 s here (longer than the dropout). Before, robots took the silence
+    for slow or lost neighbours (what they still do when not told they are flooded):
+    rounds timed out, neighbours were lost, and the allocation was not the simulator's. A
+    robot told it is drowned waits and resends on the clock until the flood is over."""
+    world = random_world(5, 20, seed=4)
+    msg = WorldMessage("w", world, "gaca")
+    flood = {"flood": (0.0, 20.0), "drown": 0.95}
+    robots = Bus(msg, seed=1, **flood).run()
+    assert_matches_simulator(world, "gaca", outcomes(robots))
+    assert all(r.counters.timeouts == 0 and not r.counters.lost_peers for r in robots)
+    assert sum(r.counters.resends for r in robots) > 50  # on the clock, while drowned
+    untold = Bus(msg, seed=1, told=False, **flood).run()
+    assert sum(r.counters.timeouts + len(r.counters.lost_peers) for r in untold) > 0
+    with pytest.raises(AssertionError):
+        assert_matches_simulator(world, "gaca", outcomes(untold))
 
 
 def test_duplicates_stale_states_and_strangers_are_counted_not_used():

@@ -106,6 +106,26 @@ def test_a_flood_of_dropped_messages_is_said_once_per_window():
                         "honest states may be lost with them (docs/trust.md, floods)")
     assert all(meter.dropped("unauthenticated", 6.0 + 0.05 * k) is None for k in range(99))
     assert meter.dropped("unauthenticated", 11.5) is None  # a new window: 99 were not one
+    assert not meter.flooded("unauthenticated", 11.5)
+
+
+def test_a_robot_is_flooded_by_one_reason_while_its_drops_keep_the_rate():
+    """Issue 23: a robot with a keystore must know it is flooded with forgeries (it then
+    does not take a neighbour's drowned states for silence): from the 100th drop of a
+    reason within a window until a window after the latest drop at that rate."""
+    from gaca_ros.ros.protocol.rejects import FloodMeter
+
+    meter = FloodMeter(window=5.0, threshold=100)
+    for k in range(99):
+        meter.dropped("unauthenticated", 0.01 * k)
+        meter.dropped("semantics", 0.01 * k)
+    assert not meter.flooded("unauthenticated", 1.0)  # 198 drops, 99 of each reason
+    meter.dropped("unauthenticated", 1.0)
+    assert meter.flooded("unauthenticated", 1.0) and not meter.flooded("semantics", 1.0)
+    for k in range(1, 40):  # drops at 4.9905 ... 5.0095: from 5.0 on a new window
+        meter.dropped("unauthenticated", 4.99 + k * 5e-4)
+    assert meter.flooded("unauthenticated", 9.99)  # 4.9995: the latest in a flooded window
+    assert not meter.flooded("unauthenticated", 10.0)  # 19 in the new one: silence counts
 
 
 def test_limits_refuse_a_world_with_the_reason():
@@ -190,13 +210,16 @@ class Coordinator:
 @contextmanager
 def fleet(tmp_path: Path, domain_id: int, *, wait_until: Callable[..., None], keystore: Path | None = None,
           attack: str | None = None, world: WorldMessage | None = None,
-          sign_as: str = "") -> Iterator[list[FleetProcess]]:
-    """Robots ``0..ROBOTS-1`` in one process (each with its own key when signing), plus
-    the forger of ``world`` when ``attack`` is given; all stopped afterwards."""
+          sign_as: str = "", seconds: float = 5.0,
+          robot: dict[str, object] | None = None) -> Iterator[list[FleetProcess]]:
+    """Robots ``0..ROBOTS-1`` in one process (each with its own key when signing; with
+    the ``robot`` parameters), plus the forger of ``world`` when ``attack`` is given, for
+    ``seconds`` from the first honest state on; all stopped afterwards."""
     env = dds_env(domain_id)
     tmp_path.mkdir(parents=True, exist_ok=True)
     specs = [s for s in fleet_nodes(robots=ROBOTS, robots_per_process=ROBOTS,
-                                    keystore=None if keystore is None else str(keystore))
+                                    keystore=None if keystore is None else str(keystore),
+                                    robot=robot or {})
              if s.is_robot]
     processes: list[FleetProcess] = []
     forger = None
@@ -209,7 +232,7 @@ def fleet(tmp_path: Path, domain_id: int, *, wait_until: Callable[..., None], ke
             (tmp_path / "world.json").write_text(codec.encode_world(world), encoding="utf-8")
             argv = [sys.executable, str(FORGER), "--attack", attack, "--victim", str(VICTIM),
                     "--world", str(tmp_path / "world.json"), "--robots", str(ROBOTS),
-                    "--ready", str(tmp_path / "forger.ready")]
+                    "--ready", str(tmp_path / "forger.ready"), "--seconds", str(seconds)]
             if sign_as:
                 argv += ["--keystore", str(keystore), "--sign-as", sign_as]
             with open(tmp_path / "forger.log", "wb") as log:
@@ -307,6 +330,31 @@ def test_robots_under_a_flood_of_forged_states_keep_running_and_say_they_are_flo
     flooded = {line.split("]")[2].strip(" [:") for line in log.splitlines()
                if "flooded: 100 messages dropped" in line}
     assert flooded >= {f"robot_{i}" for i in range(ROBOTS) if i != VICTIM}, flooded
+
+
+@pytest.mark.slow
+def test_a_flood_of_forged_states_leaves_a_signed_fleets_allocation_the_simulators(
+        tmp_path, ros_domain_id, coordinator_for, wait_until):
+    """Issue 23: the forger floods the state topic of a fleet with a keystore (robot 2's
+    id, 5,000 per second asked) for the whole world, and each robot also loses 1 in 2 of
+    the states it receives (``inject_loss``): a flood heavier than this machine's forger
+    sends, which drowns honest states in the readers' history. Before, the robots took the
+    drowned states for slow or lost neighbours (round timeouts, dropouts) and ended unlike
+    the simulator; now every forgery is dropped and counted as unauthenticated, the robots
+    know they are flooded, wait and resend on the clock, and allocate like the simulator,
+    which is the unflooded run."""
+    keystore = create_keystore(tmp_path / "keystore", robots=ROBOTS)
+    msg = WorldMessage("drowned:1", SMALL, "gaca")
+    with fleet(tmp_path / "fleet", ros_domain_id, keystore=keystore, attack="flood",
+               world=msg, seconds=1e9, robot={"inject_loss": 0.5},
+               wait_until=wait_until):
+        results = coordinator_for(keystore).run(msg)
+    why = {i: (r.iterations, r.counters.timeouts, r.counters.lost_peers, r.counters.dropped)
+           for i, r in results.items()}
+    assert same_as_simulator(results, SMALL), why
+    assert all(r.counters.timeouts == 0 and not r.counters.lost_peers and
+               r.counters.dropped.get("unauthenticated", 0) >= 100
+               for r in results.values()), why
 
 
 @pytest.mark.slow

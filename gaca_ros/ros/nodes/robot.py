@@ -46,7 +46,7 @@ from gaca_ros.ros.nodes.worker import Worker
 from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.ros.runtime import spin_until_shutdown, start_process
 from gaca_ros.service import ORACLE_LABEL
-from gaca_ros.wire.trust import Trust, TrustError, robot_identity
+from gaca_ros.wire.trust import UNAUTHENTICATED, Trust, TrustError, robot_identity
 from gaca_ros.ros.protocol.rejects import FloodMeter, warn_if_insecure
 
 #: World ids remembered as done, so a re-delivered world is not run twice.
@@ -326,7 +326,9 @@ class RobotNode(Node):
         run = self._run
         if run is not None and not run.tick_pending:
             run.tick_pending = True  # one tick queued at a time, however long a step takes
-            self._worker.submit(lambda: self._tick(run))
+            # states failing the seal check by the hundred: honest ones drown among them
+            drowned = self._flood.flooded(UNAUTHENTICATED, time.monotonic())
+            self._worker.submit(lambda: self._tick(run, drowned))
 
     # ------------------------------------------------------ on the worker thread
 
@@ -357,14 +359,15 @@ class RobotNode(Node):
     def _offer(self, run: WorldRun, state: StateMessage, now: float) -> Sequence[StateMessage]:
         return run.sync.offer(state, now) if run.sync is not None else ()
 
-    def _tick(self, run: WorldRun) -> None:
+    def _tick(self, run: WorldRun, drowned: bool) -> None:
+        """The synchroniser's timer work; ``drowned``: see :meth:`RoundSync.tick`."""
         run.tick_pending = False
         if run.sync is None:
             return
         if run.waiting_since is not None:
             self._start_when_matched(run, time.monotonic())
         else:
-            self._step(run, run.sync.tick)
+            self._step(run, partial(run.sync.tick, drowned=drowned))
 
     def _start_when_matched(self, run: WorldRun, now: float) -> None:
         """Begin round 1 once DDS has matched the state topic with every robot of the world

@@ -57,24 +57,34 @@ class FloodMeter:
     returns the one warning of a window in which they reach :data:`FLOOD_DROPS`: a flood
     of forged or garbage messages can push honest ones out of the readers' history (the
     state topic is one unkeyed instance, every writer shares its history), and an operator
-    must hear of it even when each drop looks routine."""
+    must hear of it even when each drop looks routine. :meth:`flooded` says whether drops
+    of one reason are at that rate now, for a robot that must not take drowned states for
+    silence (``RoundSync.tick``)."""
 
     def __init__(self, window: float = LOG_THROTTLE, threshold: int = FLOOD_DROPS) -> None:
         self.window, self.threshold = window, threshold
         self._since = -window
         self._count: Counter[str] = Counter()
+        self._until: dict[str, float] = {}  # reason -> flooded until (monotonic seconds)
 
     def dropped(self, reason: str, now: float) -> str | None:
         """Note one drop for ``reason`` at ``now`` (monotonic seconds)."""
         if now - self._since >= self.window:
             self._since, self._count = now, Counter()
         self._count[reason] += 1
+        if self._count[reason] >= self.threshold:
+            self._until[reason] = now + self.window
         total = sum(self._count.values())
         if total != self.threshold:
             return None
         causes = ", ".join(f"{n} {r}" for r, n in self._count.most_common())
         return (f"flooded: {total} messages dropped in {now - self._since:.1f} s ({causes}); "
                 "honest states may be lost with them (docs/trust.md, floods)")
+
+    def flooded(self, reason: str, now: float) -> bool:
+        """Whether ``reason``'s drops reached the threshold within one window, the latest
+        of them less than a window before ``now``: the flood is on, or just ended."""
+        return now < self._until.get(reason, -math.inf)
 
 
 class SenderBudget:

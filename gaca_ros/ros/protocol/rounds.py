@@ -120,6 +120,7 @@ class RoundSync:
         self._matched = frozenset(matched)  # heard in an earlier world: DDS matched us
         self._final: StateMessage | None = None
         self._started = self._round_started = self._progress = self._final_sent = now
+        self._excused = now  # silence before this is not counted (see ``tick``'s drowned)
         self._resent = now  # the latest resend, or the start of the round
         self._backoff = timing.resend_period  # the wait before the next resend
 
@@ -186,12 +187,22 @@ class RoundSync:
         self._latest = max(self._latest, msg.round)
         return self._advance(now)
 
-    def tick(self, now: float) -> list[StateMessage]:
-        """Timer work: declare silent neighbours lost, time a round out, resend when stuck."""
+    def tick(self, now: float, *, drowned: bool = False) -> list[StateMessage]:
+        """Timer work: declare silent neighbours lost, time a round out, resend when stuck.
+
+        ``drowned``: honest states may be drowned now (a robot with a keystore flooded with
+        states that fail the seal check: the flood pushes honest states out of the reader's
+        history before they are read, and every state taken is authentic). A neighbour's
+        silence is then no sign it is gone or slow: silence until now is not counted (no
+        dropout, no round timeout, so the rounds stay the simulator's), and the round's
+        states go out every ``resend_period`` until they get through.
+        """
         if self.finished:
             return []
+        if drowned:
+            self._excused = now
         for peer in self.neighbours:
-            quiet = now - self._heard.get(peer, self._started)
+            quiet = now - max(self._heard.get(peer, self._started), self._excused)
             if peer not in self._lost and peer not in self._finals and \
                     quiet > self.timing.dropout_timeout:
                 self._lost.add(peer)
@@ -199,23 +210,26 @@ class RoundSync:
         out = self._advance(now)
         if out or self.finished:
             return out
-        if now - self._round_started > self.timing.round_timeout:
+        if now - max(self._round_started, self._excused) > self.timing.round_timeout:
             self.counters.timeouts += 1
             return self._complete(now, timed_out=True)
         heard = self._inbox.get(self.round, {})
         waiting = [n for n in self._live() if n not in heard]
         # a neighbour never heard (in this world or an earlier one) may not have matched
-        # our writer yet (DDS gives a late reader nothing published before): resend on
-        # the clock; otherwise
+        # our writer yet (DDS gives a late reader nothing published before), and a drowned
+        # state is lost whatever else arrives: resend on the clock; otherwise
         # only once nothing new has arrived for a period (a slow round is no loss)
         unheard = any(n not in self._seen and n not in self._matched for n in waiting)
-        since = self._resent if unheard else max(self._resent, self._progress)
+        clock = unheard or drowned
+        since = self._resent if clock else max(self._resent, self._progress)
         if now - since < self._backoff:
             return []
         self._resent = now
         # each resend that brought nothing new waits twice as long (up to RESEND_BACKOFF
-        # periods): a fleet that is merely slow, e.g. still starting, is not flooded
-        self._backoff = min(2 * self._backoff, RESEND_BACKOFF * self.timing.resend_period)
+        # periods): a fleet that is merely slow, e.g. still starting, is not flooded;
+        # a drowned one resends every period
+        self._backoff = self.timing.resend_period if drowned else \
+            min(2 * self._backoff, RESEND_BACKOFF * self.timing.resend_period)
         out = self._may_be_lost(waiting)
         self.counters.resends += bool(out)
         return out
