@@ -7,6 +7,7 @@ all exercised deterministically.
 
 from __future__ import annotations
 
+import math
 import random
 from dataclasses import dataclass, field
 
@@ -171,14 +172,15 @@ def test_a_late_round_times_out_once_and_the_run_still_finishes():
 
 
 def test_a_flood_that_drowns_most_states_leaves_the_allocation_the_simulators():
-    """Issue 23: a flood of forged states drowns honest ones in the readers' history, 19
-    copies in 20 for 20 s here (longer than the dropout). Before, robots took the silence
-    for slow or lost neighbours (what they still do when not told they are flooded):
-    rounds timed out, neighbours were lost, and the allocation was not the simulator's. A
-    robot told it is drowned waits and resends on the clock until the flood is over."""
+    """Issue 23: a flood of forged states drowns honest ones in the readers' history, 9
+    copies in 10 here, for the whole run. Before, robots took the silence for slow or lost
+    neighbours (what they still do when not told they are flooded): rounds timed out,
+    neighbours were lost, and the allocation was not the simulator's. A robot told it is
+    drowned waits, resends on the clock, and once stopped sends its final state on the
+    clock until every neighbour has stopped."""
     world = random_world(5, 20, seed=4)
     msg = WorldMessage("w", world, "gaca")
-    flood = {"flood": (0.0, 20.0), "drown": 0.95}
+    flood = {"flood": (0.0, math.inf), "drown": 0.9}
     robots = Bus(msg, seed=1, **flood).run()
     assert_matches_simulator(world, "gaca", outcomes(robots))
     assert all(r.counters.timeouts == 0 and not r.counters.lost_peers for r in robots)

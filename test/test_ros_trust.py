@@ -208,13 +208,15 @@ class Coordinator:
 
 
 @contextmanager
-def fleet(tmp_path: Path, domain_id: int, *, wait_until: Callable[..., None], keystore: Path | None = None,
-          attack: str | None = None, world: WorldMessage | None = None,
-          sign_as: str = "", seconds: float = 5.0,
+def fleet(tmp_path: Path, domain_id: int, *, wait_until: Callable[..., None],
+          keystore: Path | None = None, attack: str | None = None,
+          world: WorldMessage | None = None, sign_as: str = "", seconds: float = 5.0,
+          rate: float = 5000.0,
           robot: dict[str, object] | None = None) -> Iterator[list[FleetProcess]]:
     """Robots ``0..ROBOTS-1`` in one process (each with its own key when signing; with
     the ``robot`` parameters), plus the forger of ``world`` when ``attack`` is given, for
-    ``seconds`` from the first honest state on; all stopped afterwards."""
+    ``seconds`` from the first honest state on (a flood at ``rate`` states per second);
+    all stopped afterwards."""
     env = dds_env(domain_id)
     tmp_path.mkdir(parents=True, exist_ok=True)
     specs = [s for s in fleet_nodes(robots=ROBOTS, robots_per_process=ROBOTS,
@@ -232,7 +234,8 @@ def fleet(tmp_path: Path, domain_id: int, *, wait_until: Callable[..., None], ke
             (tmp_path / "world.json").write_text(codec.encode_world(world), encoding="utf-8")
             argv = [sys.executable, str(FORGER), "--attack", attack, "--victim", str(VICTIM),
                     "--world", str(tmp_path / "world.json"), "--robots", str(ROBOTS),
-                    "--ready", str(tmp_path / "forger.ready"), "--seconds", str(seconds)]
+                    "--ready", str(tmp_path / "forger.ready"), "--seconds", str(seconds),
+                    "--rate", str(rate)]
             if sign_as:
                 argv += ["--keystore", str(keystore), "--sign-as", sign_as]
             with open(tmp_path / "forger.log", "wb") as log:
@@ -336,17 +339,18 @@ def test_robots_under_a_flood_of_forged_states_keep_running_and_say_they_are_flo
 def test_a_flood_of_forged_states_leaves_a_signed_fleets_allocation_the_simulators(
         tmp_path, ros_domain_id, coordinator_for, wait_until):
     """Issue 23: the forger floods the state topic of a fleet with a keystore (robot 2's
-    id, 5,000 per second asked) for the whole world, and each robot also loses 1 in 2 of
-    the states it receives (``inject_loss``): a flood heavier than this machine's forger
-    sends, which drowns honest states in the readers' history. Before, the robots took the
-    drowned states for slow or lost neighbours (round timeouts, dropouts) and ended unlike
-    the simulator; now every forgery is dropped and counted as unauthenticated, the robots
-    know they are flooded, wait and resend on the clock, and allocate like the simulator,
-    which is the unflooded run."""
+    id, 1,000 per second) for the whole world, and each robot loses 3 in 5 of the states it
+    receives (``inject_loss``): what a flood too heavy for the robots' readers does, as
+    honest states drown in the history before they are read (``bench_flood.py`` measures
+    the real thing). Before, the robots took the drowned states for slow or lost
+    neighbours (round timeouts, dropouts) and ended unlike the simulator; now every
+    forgery is dropped and counted as unauthenticated, the robots know they are flooded,
+    wait and resend on the clock, and allocate like the simulator, the unflooded run."""
     keystore = create_keystore(tmp_path / "keystore", robots=ROBOTS)
     msg = WorldMessage("drowned:1", SMALL, "gaca")
     with fleet(tmp_path / "fleet", ros_domain_id, keystore=keystore, attack="flood",
-               world=msg, seconds=1e9, robot={"inject_loss": 0.5},
+               world=msg, seconds=1e9, rate=1000.0,
+               robot={"inject_loss": 0.6, "round_timeout": 2.0, "dropout_timeout": 4.0},
                wait_until=wait_until):
         results = coordinator_for(keystore).run(msg)
     why = {i: (r.iterations, r.counters.timeouts, r.counters.lost_peers, r.counters.dropped)

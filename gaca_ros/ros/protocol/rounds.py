@@ -156,6 +156,8 @@ class RoundSync:
             self.counters.dropped["not_neighbour"] += 1
             return []
         if self.finished:
+            if msg.final:  # it needs our final state no more (see ``tick``)
+                self._finals[sender] = msg
             return self._answer_laggard(msg, now)
         if len(msg.conv) != self.depth:
             self.counters.dropped["length"] += 1
@@ -195,10 +197,12 @@ class RoundSync:
         history before they are read, and every state taken is authentic). A neighbour's
         silence is then no sign it is gone or slow: silence until now is not counted (no
         dropout, no round timeout, so the rounds stay the simulator's), and the round's
-        states go out every ``resend_period`` until they get through.
+        states go out every ``resend_period`` until they get through; once stopped, the
+        final state, until every neighbour has sent its own (a laggard's state, which it
+        answers, drowns as well).
         """
         if self.finished:
-            return []
+            return self._final_on_the_clock(now) if drowned else []
         if drowned:
             self._excused = now
         for peer in self.neighbours:
@@ -372,6 +376,16 @@ class RoundSync:
             self._final = StateMessage(self.world_id, last.round, last.state, conv=last.conv,
                                        final=True, stop=iterations if decided else None,
                                        converged=converged if decided else None)
+
+    def _final_on_the_clock(self, now: float) -> list[StateMessage]:
+        """Drowned after stopping: the final state every ``resend_period`` while a live
+        neighbour has not sent its own."""
+        waiting = [n for n in self.neighbours if n not in self._finals and n not in self._lost]
+        if not waiting or self._final is None or \
+                now - self._final_sent < self.timing.resend_period:
+            return []
+        self._final_sent = now
+        return [self._final]
 
     def _answer_laggard(self, msg: StateMessage, now: float) -> list[StateMessage]:
         """A neighbour still running after we stopped: resend our final state, rate-limited."""
