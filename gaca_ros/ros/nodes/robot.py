@@ -190,6 +190,9 @@ class RobotNode(Node):
         self._worker: Worker[tuple[WorldRun, StateMessage]] = Worker(
             f"{self.get_name()}-allocator", self._offer_states, on_error=lambda exc: (
                 self.get_logger().error(f"allocation job failed: {exc!r}")))
+        self._stopped = threading.Event()
+        self._ticker = threading.Thread(target=self._run_clock,
+                                        name=f"{self.get_name()}-clock", daemon=True)
 
         self._early: deque[str] = self._early_memory()
         self._flood = FloodMeter()
@@ -198,8 +201,11 @@ class RobotNode(Node):
         #: Where received and published states pass through (None: straight).
         self.traffic: Traffic | None = None
         publish_status(self, self.status)
+        self._ticker.start()
 
     def destroy_node(self) -> None:
+        self._stopped.set()
+        self._ticker.join(WORKER_JOIN)
         self._worker.close(WORKER_JOIN)
         super().destroy_node()
 
@@ -323,12 +329,19 @@ class RobotNode(Node):
         if self.traffic is not None:
             for text in self.traffic.due(time.monotonic()):  # held back long enough
                 self._take_state(text)
-        run = self._run
-        if run is not None and not run.tick_pending:
-            run.tick_pending = True  # one tick queued at a time, however long a step takes
-            # states failing the seal check by the hundred: honest ones drown among them
-            drowned = self._flood.flooded(UNAUTHENTICATED, time.monotonic())
-            self._worker.submit(lambda: self._tick(run, drowned))
+
+    def _run_clock(self) -> None:
+        """Queue the synchroniser's timer work on the worker every half resend period, from
+        a thread of its own: a ROS timer's turn waits in the events executor's queue behind
+        an event per message received, and a flood queues them faster than the robot takes
+        them (ticks seconds late, then none: no resend, no round ever completed)."""
+        while not self._stopped.wait(self.timing.resend_period / 2):
+            run = self._run
+            if run is not None and not run.tick_pending:
+                run.tick_pending = True  # one tick queued at a time, however long a step is
+                # states failing the seal check by the hundred: honest ones drown among them
+                drowned = self._flood.flooded(UNAUTHENTICATED, time.monotonic())
+                self._worker.submit(partial(self._tick, run, drowned))
 
     # ------------------------------------------------------ on the worker thread
 
