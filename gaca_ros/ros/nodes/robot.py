@@ -46,7 +46,7 @@ from gaca_ros.ros.nodes.worker import Worker
 from gaca_ros.ros.protocol.status import NodeStatus
 from gaca_ros.ros.runtime import spin_until_shutdown, start_process
 from gaca_ros.service import ORACLE_LABEL
-from gaca_ros.wire.trust import Trust, TrustError, robot_identity
+from gaca_ros.wire.trust import UNAUTHENTICATED, Trust, TrustError, robot_identity
 from gaca_ros.ros.protocol.rejects import FloodMeter, warn_if_insecure
 
 #: World ids remembered as done, so a re-delivered world is not run twice.
@@ -190,6 +190,9 @@ class RobotNode(Node):
         self._worker: Worker[tuple[WorldRun, StateMessage]] = Worker(
             f"{self.get_name()}-allocator", self._offer_states, on_error=lambda exc: (
                 self.get_logger().error(f"allocation job failed: {exc!r}")))
+        self._stopped = threading.Event()
+        self._ticker = threading.Thread(target=self._run_clock,
+                                        name=f"{self.get_name()}-clock", daemon=True)
 
         self._early: deque[str] = self._early_memory()
         self._flood = FloodMeter()
@@ -198,8 +201,11 @@ class RobotNode(Node):
         #: Where received and published states pass through (None: straight).
         self.traffic: Traffic | None = None
         publish_status(self, self.status)
+        self._ticker.start()
 
     def destroy_node(self) -> None:
+        self._stopped.set()
+        self._ticker.join(WORKER_JOIN)
         self._worker.close(WORKER_JOIN)
         super().destroy_node()
 
@@ -323,10 +329,19 @@ class RobotNode(Node):
         if self.traffic is not None:
             for text in self.traffic.due(time.monotonic()):  # held back long enough
                 self._take_state(text)
-        run = self._run
-        if run is not None and not run.tick_pending:
-            run.tick_pending = True  # one tick queued at a time, however long a step takes
-            self._worker.submit(lambda: self._tick(run))
+
+    def _run_clock(self) -> None:
+        """Queue the synchroniser's timer work on the worker every half resend period, from
+        a thread of its own: a ROS timer's turn waits in the events executor's queue behind
+        an event per message received, and a flood queues them faster than the robot takes
+        them (ticks seconds late, then none: no resend, no round ever completed)."""
+        while not self._stopped.wait(self.timing.resend_period / 2):
+            run = self._run
+            if run is not None and not run.tick_pending:
+                run.tick_pending = True  # one tick queued at a time, however long a step is
+                # states failing the seal check by the hundred: honest ones drown among them
+                drowned = self._flood.flooded(UNAUTHENTICATED, time.monotonic())
+                self._worker.submit(partial(self._tick, run, drowned))
 
     # ------------------------------------------------------ on the worker thread
 
@@ -357,14 +372,15 @@ class RobotNode(Node):
     def _offer(self, run: WorldRun, state: StateMessage, now: float) -> Sequence[StateMessage]:
         return run.sync.offer(state, now) if run.sync is not None else ()
 
-    def _tick(self, run: WorldRun) -> None:
+    def _tick(self, run: WorldRun, drowned: bool) -> None:
+        """The synchroniser's timer work; ``drowned``: see :meth:`RoundSync.tick`."""
         run.tick_pending = False
         if run.sync is None:
             return
         if run.waiting_since is not None:
             self._start_when_matched(run, time.monotonic())
         else:
-            self._step(run, run.sync.tick)
+            self._step(run, partial(run.sync.tick, drowned=drowned))
 
     def _start_when_matched(self, run: WorldRun, now: float) -> None:
         """Begin round 1 once DDS has matched the state topic with every robot of the world
