@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gaca_ros.core.cbba.agent import (_TABLE, Action, CbbaAgent, MinsumDetours,
+from gaca_ros.core.cbba.agent import (_TABLE, Action, _bid_only, CbbaAgent, MinsumDetours,
                                       default_lost_after, discounted_log_gains,
                                       insertion_geometry, merge_senders, minsum_scores, outbids,
                                       outbids_many, table_action, table_actions, win_floors)
@@ -604,6 +604,53 @@ def test_cached_detours_equal_the_full_table_bit_for_bit() -> None:
             assert cache.path == path
 
 
+def _greedy_bundle(world, agent: int, z: np.ndarray, y: np.ndarray,
+                   max_bundle: int | None) -> tuple[list[int], list[int], np.ndarray]:
+    """Phase 1 as first written: the whole insertion table rescored for every bid."""
+    floor, y = win_floors(agent, y, z), y.copy()
+    path: list[int] = []
+    bundle: list[int] = []
+    while max_bundle is None or len(bundle) < max_bundle:
+        cap = y[bundle[-1]] if bundle else np.inf
+        scores, positions = minsum_scores(world.agent_dist[agent], world.task_dist, path)
+        bids = np.minimum(scores, cap)
+        winning = np.where(bids > floor, scores, -np.inf)
+        best = int(np.argmax(winning))
+        if winning[best] == -np.inf:
+            break
+        path.insert(int(positions[best]), best)
+        bundle.append(best)
+        y[best], floor[best] = bids[best], np.inf
+    return bundle, path, y
+
+
+@pytest.mark.parametrize("grid", [False, True], ids=["random", "integer-grid"])
+@pytest.mark.parametrize("max_bundle", [None, 6])
+def test_bundles_equal_the_full_table_greedy_bit_for_bit(grid: bool, max_bundle) -> None:
+    """Bundle, path and every bid of phase 1 against :func:`_greedy_bundle`, from held
+    claims a neighbour passed on (floors: nobody, other robots, ties, bids the cap binds
+    at); on the integer grid many tasks coincide or line up, so detours tie exactly."""
+    rng = np.random.default_rng(8)
+    for trial in range(12):
+        if grid:
+            world = make_world(rng.integers(0, 5, (4, 2)).astype(float),
+                               rng.integers(0, 5, (45, 2)).astype(float))
+        else:
+            world = random_world(4, 45, seed=trial, index=0)
+        agent = CbbaAgent(world, 0, adjacency=adjacency_from_edges(4, None),
+                          max_bundle=max_bundle)
+        z = rng.choice([N, N, 1, 2, 3], world.n_tasks)
+        y = np.where(z != N, -rng.choice([0.0, 0.5, 1.0, 2.0, 3.0, 6.0], world.n_tasks), 0.0)
+        y[z != N] -= rng.random(int((z != N).sum())) * (trial % 2)  # distinct bids too
+        agent.incoming_states([state(1, z.tolist(), y.tolist(), [0, 1, 1, 1])])
+        held = agent.outgoing_state()
+        assert held.z.tolist() == z.tolist()  # the claims were taken over as sent
+        want_bundle, want_path, want_y = _greedy_bundle(world, 0, held.z, held.y, max_bundle)
+        agent.local_step()
+        assert agent.bundle() == want_bundle and agent.route() == want_path
+        assert agent.outgoing_state().y.tobytes() == want_y.tobytes()
+
+
 def test_cached_detours_break_ties_to_the_earliest_position() -> None:
     # coincident tasks: task 2 ties at detour 0 before 0, between 0 and 1 and between 1
     # and 3, and the new rows made by insertions must not win those ties
@@ -704,16 +751,24 @@ def _merge_sender_by_sender(i, senders, z_k, y_k, s_k, z, y, before, gone):
         z[reset], y[reset] = UNASSIGNED, 0.0
 
 
-def test_fused_consensus_equals_table_1_sender_by_sender():
+@pytest.mark.parametrize("claims", [False, True], ids=["any-views", "round-1-claims"])
+@pytest.mark.parametrize("passes_up_to", [0, 40], ids=["in-turn", "in-passes"])
+def test_fused_consensus_equals_table_1_sender_by_sender(passes_up_to, claims):
     """Random views of a 6-agent team over 40 tasks, with few distinct bids (ties), few
-    distinct timestamps (freshness both ways), agents gone and unassigned claims."""
+    distinct timestamps (freshness both ways), agents gone and unassigned claims; both
+    ways through the senders (one at a time, all at once in passes). With ``claims``, as
+    in round 1, every sender claims many tasks for itself, often with no sender fresher
+    than the receiver, so the bids alone decide (``_bid_only``) as well as not."""
     rng = np.random.default_rng(11)
     n_agents, n_tasks = 6, 40
-    for _ in range(400):
+    by_bids = 0
+    for trial in range(400):
         i = int(rng.integers(n_agents))
         senders = sorted(rng.choice([a for a in range(n_agents) if a != i],
                                     int(rng.integers(1, n_agents)), replace=False).tolist())
         z_k = rng.integers(-1, n_agents, (len(senders), n_tasks))
+        if claims:
+            z_k[:, rng.random(n_tasks) < 0.7] = np.array(senders)[:, None]
         y_k = np.where(z_k >= 0, rng.choice([-2.0, -1.0, 0.0], z_k.shape), 0.0)
         s_k = rng.choice([3.0, 4.0, 5.0], (len(senders), n_agents))
         z = rng.integers(-1, n_agents, n_tasks)
@@ -721,12 +776,16 @@ def test_fused_consensus_equals_table_1_sender_by_sender():
         copy = rng.random(n_tasks) < 0.3  # some tasks where a sender and receiver agree
         z[copy], y[copy] = z_k[0][copy], y_k[0][copy]
         before = rng.choice([3.0, 4.0, 5.0], n_agents)
-        gone = rng.random(n_agents) < 0.2
+        if claims and trial % 2:
+            s_k = np.minimum(s_k, before)  # nobody fresher: round 1
+        gone = rng.random(n_agents) < (0.2 if trial % 4 else 0.0)
+        by_bids += _bid_only(i, np.array(senders), z_k, s_k, z, before, gone).sum()
         want_z, want_y = z.copy(), y.copy()
         _merge_sender_by_sender(i, senders, z_k, y_k, s_k, want_z, want_y, before, gone)
-        merge_senders(i, senders, z_k, y_k, s_k, z, y, before, gone)
+        merge_senders(i, senders, z_k, y_k, s_k, z, y, before, gone, passes_up_to)
         assert np.array_equal(z, want_z) and np.array_equal(y, want_y)
         assert np.array_equal(np.signbit(y), np.signbit(want_y))
+    assert (by_bids > 1000) == claims  # the shortcut was taken where it applies
 
 
 def test_no_cell_reads_the_beats_bit_where_a_holder_is_nobody():

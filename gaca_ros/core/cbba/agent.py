@@ -20,7 +20,7 @@ import math
 import weakref
 from enum import Enum
 from functools import lru_cache
-from typing import Sequence
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -192,9 +192,16 @@ _GONE = 4
 _FLAT = np.concatenate((_TABLE.ravel(), np.full(5 * 16, LEAVE, dtype=np.int8)))
 
 
+#: Up to this many contested tasks :func:`merge_senders` works task-parallel, in passes
+#: (each costs about as much as a sender of the sender-by-sender loop per task): measured
+#: at 100x300, round 1 (every task contested, five to ten changes each) is cheaper sender by
+#: sender, every later round (a few dozen to a hundred tasks) in passes. Either way exact.
+PASSES_UP_TO = 128
+
+
 def merge_senders(i: int, senders: Sequence[int], z_k: np.ndarray, y_k: np.ndarray,
                   s_k: np.ndarray, z: np.ndarray, y: np.ndarray, before: np.ndarray,
-                  gone: np.ndarray) -> None:
+                  gone: np.ndarray, passes_up_to: int = PASSES_UP_TO) -> None:
     """Table 1 against one round's senders, in their order, into receiver ``i``'s ``z``
     and ``y`` (in place); row ``n`` of ``z_k``/``y_k``/``s_k`` is sender ``senders[n]``.
 
@@ -206,41 +213,164 @@ def merge_senders(i: int, senders: Sequence[int], z_k: np.ndarray, y_k: np.ndarr
     news of the round; a claim naming one is left alone: its sender will drop it as soon as
     it notices too. Tasks where sender and receiver agree keep their values.
 
+    Tasks are independent in the table. Those every sender claims for itself, as in round
+    1, are mostly decided by bids alone (:func:`_bid_only`): the best bid takes them.
+    Of the others only contested tasks (some sender's (z, y) differs from the receiver's)
+    can change: on the rest every sender agrees all along. A task's (z, y) changes only at
+    the senders that act on it; :class:`_Senders` holds what does not depend on the
+    receiver's (z, y), and the tasks go through the senders either one sender at a time
+    (:func:`_merge_in_turn`) or, with up to ``passes_up_to`` of them, all senders at once,
+    each pass finding every task's next acting sender (:func:`_merge_in_passes`).
+    """
+    who = np.asarray(senders, dtype=np.intp)
+    by_bids = _bid_only(i, who, z_k, s_k, z, before, gone)
+    if by_bids.any():
+        _take_best_bids(who, y_k, z, y, np.flatnonzero(by_bids))
+    contested = np.flatnonzero(((z_k != z) | (y_k != y)).any(axis=0) & ~by_bids)
+    if not contested.size:
+        return
+    cols = slice(None) if contested.size == z.size else contested
+    table = _Senders(i, senders, z_k[:, cols], y_k[:, cols], s_k, before, gone)
+    held, bids = z[cols] + 1, y[cols]
+    if contested.size <= passes_up_to:
+        _merge_in_passes(table, held, bids)
+    else:
+        _merge_in_turn(table, held, bids)
+    z[cols], y[cols] = held - 1, bids
+
+
+def _bid_only(i: int, who: np.ndarray, z_k: np.ndarray, s_k: np.ndarray, z: np.ndarray,
+              before: np.ndarray, gone: np.ndarray) -> np.ndarray:
+    """Mask of the tasks Table 1 decides by bids alone.
+
+    Where every sender claims the task for itself, a sender takes it over exactly when it
+    outbids the holder so far (Table 1 rows 1-4), unless it is fresher about that holder
+    (it could then take it with a lower bid) or that holder is itself (then it takes it
+    whatever its bid). The holders a task passes through are the receiver's and earlier
+    senders, so with senders in index order, none gone, none fresher about an earlier one,
+    and a receiver's holder that is the receiver, nobody, or an agent no sender is fresher
+    about and who is no sender, the task ends with the best bid (ties: lowest index).
+    """
+    mask = np.zeros(z.shape, dtype=bool)
+    if not who.size or gone[who].any() or (np.diff(who) <= 0).any():
+        return mask
+    tasks = np.flatnonzero(z_k[0] == who[0])  # the first sender's claims, then everyone's
+    tasks = tasks[(z_k[:, tasks] == who[:, None]).all(axis=0)]
+    if not tasks.size:
+        return mask
+    fresh = s_k > before
+    if np.tril(fresh[:, who], -1).any():
+        return mask
+    settled = np.any(fresh, axis=0)
+    settled[who] = True  # a sender holding it from before would take it back at any bid
+    holder = z[tasks]
+    mask[tasks] = (holder == UNASSIGNED) | (holder == i) | ~settled[np.maximum(holder, 0)]
+    return mask
+
+
+def _take_best_bids(who: np.ndarray, y_k: np.ndarray, z: np.ndarray, y: np.ndarray,
+                    tasks: np.ndarray) -> None:
+    """The best bid of the senders on ``tasks`` (the first in index order on a tie) where
+    it outbids the receiver's holder (:func:`outbids`)."""
+    bids = y_k[:, tasks]
+    best = bids.argmax(axis=0)
+    top, winner = bids[best, np.arange(tasks.size)], who[best]
+    held, mine = z[tasks], y[tasks]
+    take = (held == UNASSIGNED) | (top > mine) | ((top == mine) & (winner < held))
+    z[tasks], y[tasks] = np.where(take, winner, held), np.where(take, top, mine)
+
+
+class _Senders:
+    """Table 1's inputs that do not depend on the receiver's (z, y), for all senders.
+
     Of what :func:`table_actions` works out per sender and task only the receiver's (z, y)
     changes from one sender to the next, so the sender's view of each task and its
-    freshness, and per sender and possible holder the receiver's class and freshness bit,
-    are computed for all senders at once; a sender then costs one lookup over its tasks.
-    The "beats" bit is not masked where a holder is nobody: no cell of the table reads it.
+    freshness (``sender_part``), and per sender and possible holder the receiver's class
+    and freshness bit (``holder_part``) are computed once; the cell of a sender and task is
+    then ``_FLAT[sender_part + holder_part[z + 1] + beats - third * same]``. Winners are
+    held shifted by one (``held = z + 1``, 0 for nobody: ``holder_part``'s index; the
+    order, which breaks ties, is kept). The "beats" bit is not masked where a holder is
+    nobody: no cell of the table reads it.
     """
-    rows = np.arange(s_k.shape[0])
-    who = np.asarray(senders, dtype=np.intp)
-    theirs = np.maximum(z_k, 0)
-    view = np.full(z_k.shape, _M, dtype=np.intp)
-    view[z_k == UNASSIGNED] = _NONE
-    view[z_k == i] = _I
-    view[z_k == who[:, None]] = _K
-    third = np.where(view == _M, 16, 0)  # a receiver holding the sender's m is class _M
-    view[(z_k != UNASSIGNED) & gone[theirs]] = _GONE
-    news = np.take_along_axis(s_k, theirs, axis=1)
-    sender_part = view * 80 + 4 * (news > before[theirs]) + 8 * (before[theirs] > news)
-    fresh = 2 * (s_k > before)  # the sender's news of the receiver's holder is fresher
-    holder_part = np.hstack((fresh[:, :1] + _NONE * 16, fresh + _N * 16))  # z + 1 indexes
-    holder_part[:, i + 1] = fresh[:, i] + _I * 16
-    holder_part[rows, who + 1] = fresh[rows, who] + _K * 16
-    taken = np.where(z_k != UNASSIGNED, y_k, 0.0)
-    for n in rows:
-        zk, yk = z_k[n], y_k[n]
-        same = z == zk
-        differ = ~same | (yk != y)
-        if not differ.any():
+
+    def __init__(self, i: int, senders: Sequence[int], z_k: np.ndarray, y_k: np.ndarray,
+                 s_k: np.ndarray, before: np.ndarray, gone: np.ndarray) -> None:
+        rows = np.arange(s_k.shape[0])
+        who = np.asarray(senders, dtype=np.intp)
+        theirs = np.maximum(z_k, 0)
+        view = np.full(z_k.shape, _M, dtype=np.intp)
+        view[z_k == UNASSIGNED] = _NONE
+        view[z_k == i] = _I
+        view[z_k == who[:, None]] = _K
+        #: A receiver holding the sender's m is class _M, not _N: subtracted where same.
+        self.third = np.where(view == _M, 16, 0)
+        view[(z_k != UNASSIGNED) & gone[theirs]] = _GONE
+        news = np.take_along_axis(s_k, theirs, axis=1)
+        self.sender_part = view * 80 + 4 * (news > before[theirs]) + 8 * (before[theirs] > news)
+        fresh = 2 * (s_k > before)  # the sender's news of the receiver's holder is fresher
+        self.holder_part = np.hstack((fresh[:, :1] + _NONE * 16, fresh + _N * 16))
+        self.holder_part[:, i + 1] = fresh[:, i] + _I * 16
+        self.holder_part[rows, who + 1] = fresh[rows, who] + _K * 16
+        self.held, self.bids = z_k + 1, y_k
+        #: What an update takes: the sender's bid, 0 where it names nobody.
+        self.taken = np.where(z_k != UNASSIGNED, y_k, 0.0)
+
+
+def _merge_in_turn(table: _Senders, held: np.ndarray, bids: np.ndarray) -> None:
+    """:func:`merge_senders` one sender at a time over all its tasks (``held = z + 1``)."""
+    for n in range(table.held.shape[0]):
+        theirs, yk = table.held[n], table.bids[n]
+        same = held == theirs
+        tie = yk == bids
+        agree = same & tie
+        if np.count_nonzero(agree) == agree.size:
             continue
-        beats = (yk > y) | ((yk == y) & (zk < z))
-        code = _FLAT[sender_part[n] + holder_part[n].take(z + 1) + beats - third[n] * same]
-        update = (code == UPDATE) & differ
+        beats = yk > bids
+        if np.count_nonzero(tie):
+            beats |= tie & (theirs < held)
+        cell = table.sender_part[n] + table.holder_part[n].take(held)
+        cell += beats
+        cell -= table.third[n] * same
+        code = _FLAT.take(cell)
+        update = (code == UPDATE) > agree  # and the views differ
+        np.copyto(held, theirs, where=update)
+        np.copyto(bids, table.taken[n], where=update)
         reset = code == RESET
-        np.copyto(z, zk, where=update)
-        np.copyto(y, taken[n], where=update)
-        z[reset], y[reset] = UNASSIGNED, 0.0
+        if np.count_nonzero(reset):
+            held[reset], bids[reset] = 0, 0.0
+
+
+def _merge_in_passes(table: _Senders, held: np.ndarray, bids: np.ndarray) -> None:
+    """:func:`merge_senders` all senders at once (``held = z + 1``): each pass evaluates,
+    for every task still open, the cell of every sender after the one that last acted on
+    it against its current (z, y), and applies the first that acts (an update where the
+    views differ, or a reset). A task is done when no later sender acts; senders between
+    two acting ones saw the same (z, y) in the sequential order, so did nothing there."""
+    n_senders = table.held.shape[0]
+    rows = np.arange(n_senders)[:, None]
+    open_ = np.arange(held.size)
+    last = np.full(held.size, -1)  # the sender that last acted on each task
+    while open_.size:
+        start = int(last[open_].min()) + 1
+        r, sl = rows[start:], slice(start, n_senders)
+        zs, ys = held[open_], bids[open_]
+        zk, yk = table.held[sl, open_], table.bids[sl, open_]
+        same = zk == zs
+        differ = ~same | (yk != ys)
+        beats = (yk > ys) | ((yk == ys) & (zk < zs))
+        code = _FLAT[table.sender_part[sl, open_] + table.holder_part[r, zs] + beats
+                     - table.third[sl, open_] * same]
+        acts = (code != LEAVE) & differ & (r > last[open_])
+        first = acts.argmax(axis=0)
+        k = np.arange(open_.size)
+        hit = acts[first, k]
+        open_, first, k = open_[hit], first[hit], k[hit]
+        update = code[first, k] == UPDATE
+        who = first + start
+        held[open_] = np.where(update, table.held[who, open_], 0)
+        bids[open_] = np.where(update, table.taken[who, open_], 0.0)
+        last[open_] = who
+        open_ = open_[who < n_senders - 1]  # the last sender acted: nobody follows
 
 
 def minsum_scores(start_to_task: np.ndarray, task_dist: np.ndarray, path: Sequence[int],
@@ -359,7 +489,7 @@ class CbbaAgent:
         if lost_after is not None and not (_is_whole(lost_after) and lost_after >= 1):
             raise ValueError("lost_after must be a positive integer (rounds) or None")
         raw = world_adjacency(world) if adjacency is None else adjacency
-        adj = tuple(frozenset(int(v) for v in nbrs) for nbrs in raw)  # hashable, canonical
+        adj = _hashable(raw)
         if len(adj) != world.n_agents:
             raise ValueError(f"adjacency has {len(adj)} entries for {world.n_agents} agents")
         self.agent_id = agent_id
@@ -376,7 +506,6 @@ class CbbaAgent:
         self._bundle: list[int] = []  # tasks in the order they were bid on
         self._path: list[int] = []  # the same tasks in visiting order
         self._detours: MinsumDetours | None = None  # min-sum scores of _path, kept in step
-        self._all_tasks = np.arange(world.n_tasks)
         self._round = 0
         self._joined = 0  # the round (on the shared clock) before this instance's first
         self._last_plan: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
@@ -396,8 +525,11 @@ class CbbaAgent:
         self._s[self.agent_id] = self._round
         self._release_gone()
         floor = win_floors(self.agent_id, self._y, self._z)
-        while self.max_bundle is None or len(self._bundle) < self.max_bundle:
-            cap = self._y[self._bundle[-1]] if self._bundle else np.inf
+        if self.world.homogeneous and self._discount is None:
+            self._grow_minsum(floor)
+            return
+        while self._room():
+            cap = self._cap()
             tasks, scores, positions = self._marginal_scores(floor, cap)
             bids = np.minimum(scores, cap)
             winning = np.where(bids > floor[tasks], scores, -np.inf)
@@ -406,13 +538,52 @@ class CbbaAgent:
             best = int(np.argmax(winning))  # lowest task on ties
             if winning[best] == -np.inf:
                 return
-            task = int(tasks[best])
-            if self._detours is not None:
-                self._detours.insert(int(positions[best]), task)
-            self._path.insert(int(positions[best]), task)
-            self._bundle.append(task)
-            self._z[task], self._y[task] = self.agent_id, float(bids[best])
-            floor[task] = np.inf
+            self._take(int(tasks[best]), int(positions[best]), float(bids[best]), floor)
+
+    def _room(self) -> bool:
+        return self.max_bundle is None or len(self._bundle) < self.max_bundle
+
+    def _cap(self) -> float:
+        """The bid cap: no bid may exceed the bundle's last (diminishing marginal gain)."""
+        return self._y[self._bundle[-1]] if self._bundle else np.inf
+
+    def _take(self, task: int, position: int, bid: float, floor: np.ndarray) -> None:
+        """Bid ``bid`` on ``task``, visited at path ``position``."""
+        if self._detours is not None:
+            self._detours.insert(position, task)
+        self._path.insert(position, task)
+        self._bundle.append(task)
+        self._z[task], self._y[task] = self.agent_id, bid
+        floor[task] = np.inf
+
+    def _grow_minsum(self, floor: np.ndarray) -> None:
+        """:meth:`local_step`'s loop for the paper's min-sum score, in fewer array passes.
+
+        A capped bid ``min(-d, cap)`` beats its floor ``f`` exactly when ``d < -f`` and
+        ``cap > f``; the second test is void while the cap exceeds every finite floor (in
+        round 1 there is none). The least detour among the winnable tasks is the highest
+        score (first task on ties), so the choice and the bid are the generic loop's.
+        """
+        start, dist = self.world.agent_dist[self.agent_id], self.world.task_dist
+        if self._detours is None:  # first bid, or tasks released since
+            self._detours = MinsumDetours(start, dist, self._path)
+        detours = self._detours
+        if floor.size == 0:
+            return
+        beatable = -floor  # a detour below it wins the task (ignoring the cap)
+        finite = floor[np.isfinite(floor)]
+        top = finite.max() if finite.size else -np.inf
+        while self._room():
+            cap = self._cap()
+            wins = detours.least < beatable
+            if not cap > top:
+                wins &= floor < cap
+            task = int(np.where(wins, detours.least, np.inf).argmin())
+            if not wins[task]:
+                return
+            bid = float(np.minimum(-detours.least[task], cap))
+            self._take(task, detours.position(task), bid, floor)
+            beatable[task] = -np.inf
 
     def _gone(self, news: np.ndarray) -> np.ndarray:
         """Mask of agents whose latest news (timestamps ``news``) is over ``lost_after``
@@ -430,20 +601,15 @@ class CbbaAgent:
 
     def _marginal_scores(self, floor: np.ndarray,
                          cap: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(tasks, score, position)``: every task for the min-sum score (its table holds
-        them all anyway), the tasks the capped bid could still win for the discounted one
-        and on a heterogeneous world (whose scores cost a table or a schedule each)."""
-        start, dist = self.world.agent_dist[self.agent_id], self.world.task_dist
-        if not self.world.homogeneous:
-            tasks = np.flatnonzero(cap > floor)
-            return (tasks, *objective_scores(self.world, self.agent_id, self._path, tasks))
-        if self._discount is None:
-            if self._detours is None:  # first bid, or tasks released since
-                self._detours = MinsumDetours(start, dist, self._path)
-            return (self._all_tasks, *self._detours.scores())
+        """``(tasks, score, position)`` for the tasks the capped bid could still win, for
+        the discounted score and on a heterogeneous world (the min-sum score of the paper's
+        problem has its own loop, :meth:`_grow_minsum`)."""
         tasks = np.flatnonzero(cap > floor)
-        return (tasks, *discounted_log_gains(start, dist, self._path, tasks,
-                                             **self._discount))
+        if self.world.homogeneous and self._discount is not None:
+            start, dist = self.world.agent_dist[self.agent_id], self.world.task_dist
+            return (tasks, *discounted_log_gains(start, dist, self._path, tasks,
+                                                 **self._discount))
+        return (tasks, *objective_scores(self.world, self.agent_id, self._path, tasks))
 
     def outgoing_state(self) -> AgentState:
         return AgentState(
@@ -473,9 +639,7 @@ class CbbaAgent:
             z_k, y_k, s_k = (np.array([getattr(st, key) for st in heard])
                              for key in ("z", "y", "s"))
             agree = bool((z_k == self._z).all() and (y_k == self._y).all())
-            for state in heard:
-                np.maximum(self._s, state.s, out=self._s)
-                self._s[state.sender] = self._round
+            self._merge_stamps(heard, s_k)
             merge_senders(self.agent_id, [st.sender for st in heard], z_k, y_k, s_k,
                           self._z, self._y, before, self._gone(self._s))
         self._release_outbid()
@@ -488,6 +652,19 @@ class CbbaAgent:
                 self._stable_rounds += 1
                 self._unheard = set(self._neighbours)
         self._last_plan = plan
+
+    def _merge_stamps(self, heard: Sequence[AgentState], s_k: np.ndarray) -> None:
+        """Every sender's stamps into this agent's, in turn, each sender's own stamp then
+        set to this round. With no stamp beyond this round and no negative zero (which
+        ``maximum`` may order either way) that is one maximum over all senders at once."""
+        if (s_k <= self._round).all() and not (np.signbit(s_k).any()
+                                               or np.signbit(self._s).any()):
+            np.maximum(self._s, s_k.max(axis=0), out=self._s)
+            self._s[[st.sender for st in heard]] = self._round
+            return
+        for state in heard:
+            np.maximum(self._s, state.s, out=self._s)
+            self._s[state.sender] = self._round
 
     def _restart_count(self) -> None:
         """Something changed: agreement must be seen afresh from every neighbour."""
@@ -565,6 +742,15 @@ class CbbaAgent:
     def live_agents(self) -> frozenset[int]:
         """The agents not presumed gone on this agent's news."""
         return frozenset(range(self.world.n_agents)) - self._gone_ids()
+
+
+def _hashable(adjacency: Sequence[Iterable[int]]) -> Adjacency:
+    """``adjacency`` as a tuple of frozensets (the window cache's key). An ``Adjacency``
+    already is one and is kept as it is: the simulator hands every agent the same object,
+    whose hash is then computed once, where rebuilding it was a tenth of a 100-robot run."""
+    if isinstance(adjacency, tuple) and all(type(n) is frozenset for n in adjacency):
+        return adjacency
+    return tuple(frozenset(int(v) for v in nbrs) for nbrs in adjacency)
 
 
 def _is_whole(value: object) -> bool:
