@@ -89,7 +89,7 @@ def hop_distances(adj: Adjacency, source: int) -> list[int]:
     queue = deque([source])
     while queue:
         u = queue.popleft()
-        for v in sorted(adj[u]):
+        for v in adj[u]:  # any order: a BFS level is a hop count
             if dist[v] < 0:
                 dist[v] = dist[u] + 1
                 queue.append(v)

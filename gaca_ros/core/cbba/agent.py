@@ -28,7 +28,8 @@ from gaca_ros.core.algorithms import default_lost_after
 from gaca_ros.core.insertion import MinsumDetours, insertion_geometry
 from gaca_ros.core.interface import UNASSIGNED, AgentState, readonly, validate_state_shape
 from gaca_ros.core.schedule import best_insertion, capable, route_value
-from gaca_ros.core.topology import Adjacency, components, hop_distances, world_adjacency
+from gaca_ros.core.topology import (Adjacency, components, diameter, hop_distances,
+                                    world_adjacency)
 from gaca_ros.core.world import World
 
 ALGORITHM = "cbba"
@@ -447,10 +448,14 @@ def _convergence_windows(adj: Adjacency) -> tuple[int, ...]:
 
     A change anywhere in the component reaches every member within that many rounds, so
     agreement held that long is not an echo of stale news. Computed once per graph for the
-    whole team (one BFS per agent), not once per agent.
+    whole team (one BFS per agent), not once per agent; of a connected graph it is the
+    (cached) diameter the simulator and the round rules ask for too.
     """
+    parts = components(adj)
+    if len(parts) == 1:
+        return (max(1, diameter(adj)),) * len(adj)
     window = [1] * len(adj)
-    for members in components(adj):
+    for members in parts:
         span = max(1, max(max(hop_distances(adj, v)) for v in members))
         for v in members:
             window[v] = span
