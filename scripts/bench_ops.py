@@ -133,9 +133,10 @@ def figures(client: Any, args: argparse.Namespace, rng: Any, domain: int, keys: 
         final = handle.wait(timeout=300)
         capable += bool(needs) and final.robot == 0
         time.sleep(0.5)
+    lift = (f"'lift' tasks done by the lift robot: {capable}/{len(range(0, args.tasks, 5))}; "
+            if args.lift else "")
     print(f"assigned: {len(latencies)} tasks, median {statistics.median(latencies):.3f} s, "
-          f"p95 {pct(latencies, 0.95):.3f} s, max {max(latencies):.3f} s; "
-          f"'lift' tasks done by the lift robot: {capable}/{len(range(0, args.tasks, 5))}; "
+          f"p95 {pct(latencies, 0.95):.3f} s, max {max(latencies):.3f} s; {lift}"
           f"load {os.getloadavg()[0]:.1f}", flush=True)
 
     gap = args.burst_seconds / args.burst
