@@ -212,7 +212,7 @@ class ObserverNode(Node):
             self.start = start
             self.unheard = parse_unheard(msg.data)
             for by, record in self._early:
-                self.log.robot(by, {**record, "time": record["time"] - start})
+                self._log_robot(by, record, start)
             self._early.clear()
             if self.params.ready_path:
                 FsPath(self.params.ready_path).write_text(json.dumps(
@@ -266,8 +266,11 @@ class ObserverNode(Node):
         if self.start is None:  # kept events can be delivered before the start is
             self._early.append((by, record))
             return
-        record["time"] = record["time"] - self.start
-        self.log.robot(by, record)
+        self._log_robot(by, record, self.start)
+
+    def _log_robot(self, by: int, record: dict[str, Any], start: float) -> None:
+        """One robot event, its ROS time made scenario time (since the sim's ``start``)."""
+        self.log.robot(by, {**record, "time": record["time"] - start})
 
     def _on_state(self, msg: String) -> None:
         self.state_messages += 1
